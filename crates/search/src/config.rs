@@ -163,21 +163,11 @@ impl SearchOptions {
     }
 }
 
-/// Divergence guard of relaxations in a search, eV per atom (see [`relax_defaults`]).
-pub const SEARCH_DIVERGENCE_PER_ATOM: f64 = 1e9;
-
 /// The relaxation settings a search uses by default: the optimizer's own
-/// defaults (L-BFGS, fmax 0.025 eV/Å, the paper's) except the divergence
-/// guard. A trial move can put two atoms on top of each other, and the
-/// energy then *falls* by far more than the optimizer's default 1000 eV per
-/// atom on the way down; `search::relax` flags any change of that size as
-/// divergence, so a search allows 1e9 eV per atom unless the config sets
-/// `divergence_per_atom`.
+/// defaults (L-BFGS, fmax 0.025 eV/Å, the paper's), the same as
+/// `curvhop relax` uses.
 pub fn relax_defaults() -> RelaxOptions {
-    RelaxOptions {
-        divergence_per_atom: SEARCH_DIVERGENCE_PER_ATOM,
-        ..RelaxOptions::default()
-    }
+    RelaxOptions::default()
 }
 
 fn default_seed() -> u64 {
@@ -329,11 +319,7 @@ fn explain(text: &str, file: &str, error: &toml::de::Error) -> ConfigError {
 impl Config {
     /// Parse a config from `text`; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let mut config: Config = toml::from_str(text).map_err(|e| explain(text, file, &e))?;
-        // A [relax] table without divergence_per_atom takes the search's guard.
-        if key_line(text, "relax", "divergence_per_atom") == 0 {
-            config.relax.divergence_per_atom = SEARCH_DIVERGENCE_PER_ATOM;
-        }
+        let config: Config = toml::from_str(text).map_err(|e| explain(text, file, &e))?;
         config.validate(text, file)?;
         Ok(config)
     }

@@ -253,3 +253,29 @@ fn the_starting_minimum_is_minimum_zero_and_revisits_are_counted() -> Result<(),
     assert_eq!(store, back + 1);
     Ok(())
 }
+
+#[test]
+fn lj38_from_a_uniform_random_start_with_a_close_pair_relaxes_and_searches()
+-> Result<(), SearchError> {
+    // Uniform in a cube with no distance check, then one pair put 0.1 σ
+    // apart: the energy starts near 1e12 ε and falls by as much on the way
+    // down, which is relaxation, not divergence.
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(38);
+    let mut positions: Vec<[f64; 3]> = (0..38)
+        .map(|_| std::array::from_fn(|_| rng.random_range(0.0..3.5)))
+        .collect();
+    positions[1] = [positions[0][0] + 0.1, positions[0][1], positions[0][2]];
+    let start = Structure::new(vec![18; 38], positions);
+    let lj = LennardJones::default();
+    let mut search = new_search(&lj, &start, settings(20, 1, 3, Acceptance::Current))?;
+    search.run(&mut movers(1, 0.4), &mut [], &AtomicBool::new(false))?;
+    let summary = search.summary();
+    assert_eq!(summary.steps, 20);
+    assert_eq!(summary.failed_steps, 0, "{summary:?}");
+    // LJ38's global minimum is −173.928 ε; any relaxed 38-atom cluster lies
+    // below −140 ε, the start far above 1e11 ε.
+    let start_energy = search.store().map(|s| s.minima()[0].energy);
+    assert!(start_energy.is_some_and(|e| e < -140.0), "{start_energy:?}");
+    assert!(summary.lowest_energy < -150.0, "{}", summary.lowest_energy);
+    Ok(())
+}

@@ -141,7 +141,8 @@ pub struct RelaxOptions {
     pub memory: usize,
     /// Largest energy rise (eV) an L-BFGS step may cause before it is shortened.
     pub max_energy_rise: f64,
-    /// The relaxation has diverged when the energy moves this far (eV per atom) from its start.
+    /// The relaxation has diverged when the energy rises this far (eV per atom)
+    /// above its start; a fall, however large, is never divergence.
     pub divergence_per_atom: f64,
     /// FIRE's parameters.
     pub fire: FireOptions,
@@ -251,10 +252,10 @@ pub enum RelaxError {
         /// `"energy"` or `"force"`.
         what: &'static str,
     },
-    /// The energy ran away from its starting value.
+    /// The energy rose far above its starting value.
     #[error(
-        "relaxation diverged at step {step}: energy went from {start_energy} eV to {energy} eV \
-         (more than {limit_per_atom} eV per atom)"
+        "relaxation diverged at step {step}: the energy rose from {start_energy} eV to \
+         {energy} eV (more than {limit_per_atom} eV per atom above the start)"
     )]
     Diverged {
         /// The optimizer step.
@@ -355,7 +356,10 @@ pub fn relax_observed(
             .get_or_insert_with(|| Method::new(options, point.x.len()))
             .step(&mut objective, &mut point)?;
         step += 1;
-        if (point.energy - start_energy).abs() > limit {
+        // Only a rise is divergence: a start with atoms almost on top of each
+        // other falls by many orders of magnitude on its way down, and every
+        // step is capped at max_step, so a fall cannot run away.
+        if point.energy - start_energy > limit {
             return Err(RelaxError::Diverged {
                 step,
                 start_energy,

@@ -286,16 +286,39 @@ fn nan_energy_is_an_error() {
 }
 
 #[test]
-fn energy_falling_without_bound_is_divergence() {
+fn energy_falling_without_bound_is_never_divergence() -> Result<(), RelaxError> {
+    // A fall of any size is the relaxation working: it stops at max_steps,
+    // unconverged, every step capped at max_step.
     let start = Structure::new(vec![18; 2], vec![[0.0; 3], [3.0, 0.0, 0.0]]);
     for kind in OptimizerKind::ALL {
         let options = RelaxOptions {
             divergence_per_atom: 10.0,
+            max_steps: 200,
             ..options(kind, 0.01)
         };
-        let error = relax(&Slope(5.0), &start, &options).expect_err("must diverge");
+        let relaxed = relax(&Slope(5.0), &start, &options)?;
+        assert!(!relaxed.converged, "{kind}");
+        assert_eq!(relaxed.steps, 200, "{kind}");
+        assert!(relaxed.energy < -10.0 * 2.0, "{kind}: {}", relaxed.energy);
+    }
+    Ok(())
+}
+
+#[test]
+fn energy_rising_past_the_limit_is_divergence() {
+    // Forces that point uphill: BFGS and FIRE follow them (L-BFGS refuses
+    // uphill steps, see the next test), and the energy climbs the bowl.
+    let model = WrongSign(bowl(3));
+    let start = displaced_start(&model.0);
+    for kind in [OptimizerKind::Bfgs, OptimizerKind::Fire] {
+        let options = RelaxOptions {
+            divergence_per_atom: 1.0,
+            ..options(kind, 1e-6)
+        };
+        let error = relax(&model, &start, &options).expect_err("must diverge");
         assert!(
-            matches!(error, RelaxError::Diverged { .. }),
+            matches!(error, RelaxError::Diverged { energy, start_energy, .. }
+                if energy - start_energy > 3.0),
             "{kind}: {error}"
         );
     }
