@@ -46,10 +46,10 @@ fn json(text: &str) -> serde_json::Value {
     serde_json::from_str(text).unwrap_or_else(|e| panic!("{e}: {text}"))
 }
 
-/// Remove the timing fields (`seconds`, `wall_seconds`, `elapsed_seconds`) at any depth.
+/// Remove the timing fields (`seconds`, `move_seconds`, `wall_seconds`, `elapsed_seconds`) at any depth.
 fn untimed(mut value: serde_json::Value) -> serde_json::Value {
     if let serde_json::Value::Object(map) = &mut value {
-        for key in ["seconds", "wall_seconds", "elapsed_seconds"] {
+        for key in ["seconds", "move_seconds", "wall_seconds", "elapsed_seconds"] {
             map.remove(key);
         }
         for v in map.values_mut() {
@@ -411,5 +411,36 @@ fn analyze_writes_a_report_with_plots_and_a_site_map_for_slabs() {
     let bad = curvhop(&["analyze", dir.to_str().unwrap_or("")]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("checkpoint.json"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Constrained DIC moves at the paper's largest step width redraw most
+/// steps; a run stopped after 7 steps and resumed gives the uninterrupted
+/// run's files, redraw counts included.
+#[test]
+fn resume_with_redrawn_curvilinear_moves_gives_the_uninterrupted_outputs() {
+    let dir = scratch("redraw");
+    let structure = repo_file("examples/retinoic_acid.extxyz");
+    if let Err(e) = std::fs::copy(&structure, dir.join("ra.extxyz")) {
+        panic!("{}: {e}", structure.display());
+    }
+    let config = dir.join("run.toml");
+    let text = "structure = \"ra.extxyz\"\nseed = 2\n[potential]\nkind = \"valence\"\n[search]\nsteps = 16\n[moves]\ncoords = \"dic\"\nfraction = 0.25\nstep_width = 2.5\nconstrain = [\"stretches\"]\n";
+    if let Err(e) = std::fs::write(&config, text) {
+        panic!("{e}");
+    }
+    let c = config.to_str().unwrap_or("");
+    let (whole, parts) = (dir.join("whole"), dir.join("parts"));
+    let (w, p) = (whole.to_str().unwrap_or(""), parts.to_str().unwrap_or(""));
+    run_ok(&["search", c, "--out", w, "--quiet"]);
+    run_ok(&["search", c, "--out", p, "--steps", "7", "--quiet"]);
+    run_ok(&["search", c, "--out", p, "--resume", "--quiet"]);
+    assert_same_outputs(&whole, &parts);
+    let summary = json(&read(&whole.join("summary.json")));
+    assert_eq!(summary["failed_steps"], 0, "{summary}");
+    assert!(
+        summary["redrawn_moves"].as_u64().is_some_and(|n| n > 0),
+        "{summary}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

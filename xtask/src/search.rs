@@ -37,6 +37,7 @@ fn one_search(start: &atoms::Structure, with_files: bool) -> Result<(f64, f64, f
         walkers: 1,
         dissociation_check: false,
         accept_dissociated: true,
+        new_contacts: search::NewContacts::Reject,
         seed: 1,
     };
     let began = Instant::now();

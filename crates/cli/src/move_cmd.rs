@@ -67,10 +67,18 @@ pub struct Args {
     /// How a curvilinear step is realized.
     #[arg(long, value_enum, default_value_t = RealizeArg::Curvilinear)]
     pub realize: RealizeArg,
+    /// Further random steps drawn when a curvilinear step cannot be
+    /// realized, before the reachable part of the last one is taken.
+    #[arg(long, value_name = "N", default_value_t = search::moves::DEFAULT_MAX_REDRAWS)]
+    pub max_redraws: usize,
+    /// Fail instead of taking the reachable part of the last draw when no draw is realizable.
+    #[arg(long)]
+    pub no_shorten: bool,
     /// Write the displaced structure here (extended XYZ, written atomically).
     #[arg(long, value_name = "OUT")]
     pub out: PathBuf,
-    /// Print JSON on stdout: `largest_component` (Å), `moved_atoms`, `displacement` ([[dx, dy, dz], …] Å), ….
+    /// Print JSON on stdout: `largest_component` (Å), `moved_atoms`, `draws`,
+    /// `shortened` (fraction of the last draw applied, or null), `displacement` ([[dx, dy, dz], …] Å), ….
     #[arg(long)]
     pub json: bool,
 }
@@ -98,6 +106,8 @@ pub fn run(args: Args) -> Result<()> {
             RealizeArg::Linear => Realization::Linear,
         },
         reuse_basis: false,
+        max_redraws: args.max_redraws,
+        shorten_last: !args.no_shorten,
     };
     let mut mover = build_move(&options, &start)
         .with_context(|| format!("setting up the move for {}", args.file.display()))?;
@@ -140,6 +150,8 @@ pub fn run(args: Args) -> Result<()> {
             "largest_component": largest,
             "rms_displacement": rms,
             "moved_atoms": moved,
+            "draws": trial.draws,
+            "shortened": trial.shortened,
             "displacement": trial.displacement,
         });
         let mut text = serde_json::to_string(&document)?;
@@ -160,6 +172,15 @@ pub fn run(args: Args) -> Result<()> {
             moved,
             start.len()
         );
+        let _ = match (trial.draws, trial.shortened) {
+            (1, None) => writeln!(text, "the first draw was realized"),
+            (draws, None) => writeln!(text, "realized at draw {draws}"),
+            (draws, Some(fraction)) => writeln!(
+                text,
+                "no draw of {draws} was realizable; applied {:.1} % of the last one's step",
+                100.0 * fraction
+            ),
+        };
         text
     };
     crate::print_stdout(&text)

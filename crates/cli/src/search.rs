@@ -161,6 +161,7 @@ pub fn run(args: Args) -> Result<()> {
         walkers: s.walkers,
         dissociation_check,
         accept_dissociated: s.accept_dissociated.unwrap_or(!dissociation_check),
+        new_contacts: s.new_contacts,
         seed: config.seed,
     };
     let out = args

@@ -61,6 +61,18 @@ pub enum Acceptance {
     Current,
 }
 
+/// What the search does with a displaced trial that broke no molecular bond
+/// but brought two molecule atoms into a new bonding contact.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NewContacts {
+    /// Reject it before relaxation, as a dissociation (the seed paper's rule).
+    #[default]
+    Reject,
+    /// Relax it; the relaxed minimum is classified as any other.
+    Relax,
+}
+
 /// The loop's settings (the `[search]` table, resolved).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BasinSettings {
@@ -76,6 +88,10 @@ pub struct BasinSettings {
     pub dissociation_check: bool,
     /// May a walker move to a dissociated minimum?
     pub accept_dissociated: bool,
+    /// With the dissociation check on: reject or relax a trial whose only
+    /// change is a new contact.
+    #[serde(default)]
+    pub new_contacts: NewContacts,
     /// The run's seed.
     pub seed: u64,
 }
@@ -122,6 +138,24 @@ pub struct Totals {
     pub energy_evaluations: u64,
     /// Steps lost to a failed move or relaxation, or an unconverged relaxation.
     pub failed: u64,
+    /// Steps whose trial move needed more than one random draw.
+    #[serde(default)]
+    pub redrawn_moves: u64,
+    /// Random draws beyond the first, over all steps.
+    #[serde(default)]
+    pub redraws: u64,
+    /// Steps whose trial move is the reachable part of its last draw.
+    #[serde(default)]
+    pub shortened_moves: u64,
+    /// Displaced trials (checked before relaxation) with a molecular bond broken.
+    #[serde(default)]
+    pub broken_bonds: u64,
+    /// Displaced trials with no bond broken but a new contact between molecule atoms.
+    #[serde(default)]
+    pub new_contacts: u64,
+    /// Wall time of the trial moves in seconds (a timing field).
+    #[serde(default)]
+    pub move_seconds: f64,
 }
 
 /// What one step did: a line of `steps.jsonl`.
@@ -146,6 +180,18 @@ pub struct StepRecord {
     pub rejected_before_relax: bool,
     /// Molecular fragments of the trial (relaxed, or as displaced when rejected early).
     pub fragments: Vec<String>,
+    /// Random draws the trial move took (1: the first was realized; 0 for the start).
+    #[serde(default)]
+    pub draws: usize,
+    /// Fraction of the last draw's step applied when no draw was realizable (null: whole step).
+    #[serde(default)]
+    pub shortened: Option<f64>,
+    /// Molecular bonds broken in the displaced trial (before relaxation; 0 without the check).
+    #[serde(default)]
+    pub broken_bonds: usize,
+    /// New contacts between molecule atoms in the displaced trial (before relaxation).
+    #[serde(default)]
+    pub new_contacts: usize,
     /// Optimizer steps.
     pub relax_steps: usize,
     /// Energy evaluations.
@@ -158,6 +204,9 @@ pub struct StepRecord {
     pub error: Option<String>,
     /// Wall time of the step in seconds (a timing field: differs between runs).
     pub seconds: f64,
+    /// Wall time of the trial move alone (all its draws) in seconds (a timing field).
+    #[serde(default)]
+    pub move_seconds: f64,
 }
 
 /// Totals of a search: `summary.json`.
@@ -187,14 +236,28 @@ pub struct Summary {
     pub mean_relax_steps: f64,
     /// Energy evaluations over the whole search.
     pub energy_evaluations: u64,
-    /// Steps lost to failures.
+    /// Steps that produced no relaxed minimum for a reason other than the
+    /// dissociation check (a move not realizable even shortened, a failed or
+    /// unconverged relaxation).
     pub failed_steps: u64,
+    /// Steps whose trial move needed more than one random draw.
+    pub redrawn_moves: u64,
+    /// Random draws beyond the first, over all steps.
+    pub redraws: u64,
+    /// Steps whose trial move is the reachable part of its last draw.
+    pub shortened_moves: u64,
+    /// Displaced trials with a molecular bond broken (rejected before relaxation).
+    pub broken_bonds: u64,
+    /// Displaced trials with only a new contact (rejected, or relaxed with `new_contacts = "relax"`).
+    pub new_contacts: u64,
     /// Number of walkers.
     pub walkers: usize,
     /// The seed.
     pub seed: u64,
     /// Wall time in seconds over all runs of this search (a timing field).
     pub wall_seconds: f64,
+    /// Wall time of the trial moves (all draws) over all runs, in seconds (a timing field).
+    pub move_seconds: f64,
 }
 
 /// Everything needed to continue a search: `checkpoint.json`.
@@ -231,10 +294,15 @@ struct Outcome {
     classification: Option<Classification>,
     rejected_before_relax: bool,
     early_fragments: Vec<String>,
+    draws: usize,
+    shortened: Option<f64>,
+    broken_bonds: usize,
+    new_contacts: usize,
     relax_steps: usize,
     evaluations: usize,
     error: Option<String>,
     seconds: f64,
+    move_seconds: f64,
 }
 
 /// The immutable parts every walker's thread reads.
@@ -257,15 +325,23 @@ impl Shared<'_> {
             classification: None,
             rejected_before_relax: false,
             early_fragments: Vec::new(),
+            draws: 0,
+            shortened: None,
+            broken_bonds: 0,
+            new_contacts: 0,
             relax_steps: 0,
             evaluations: 0,
             error: None,
             seconds: 0.0,
+            move_seconds: 0.0,
         };
         let proposal = mover.propose(&walker.current, &mut rng);
+        outcome.move_seconds = started.elapsed().as_secs_f64();
         match proposal {
             Err(error) => outcome.error = Some(format!("trial move: {error}")),
             Ok(trial) => {
+                outcome.draws = trial.draws;
+                outcome.shortened = trial.shortened;
                 let early = if self.settings.dissociation_check {
                     match self.molecules.classify(&trial.structure) {
                         Ok(c) => Some(c),
@@ -277,9 +353,16 @@ impl Shared<'_> {
                 } else {
                     None
                 };
-                if let Some(c) = &early
-                    && !c.intact
-                {
+                if let Some(c) = &early {
+                    outcome.broken_bonds = c.broken.len();
+                    outcome.new_contacts = c.formed.len();
+                }
+                let reject = early.as_ref().is_some_and(|c| {
+                    !c.broken.is_empty()
+                        || (!c.formed.is_empty()
+                            && self.settings.new_contacts == NewContacts::Reject)
+                });
+                if let Some(c) = early.as_ref().filter(|_| reject) {
                     outcome.rejected_before_relax = true;
                     outcome.early_fragments = c.fragments.clone();
                 } else if outcome.error.is_none() {
@@ -472,9 +555,15 @@ impl<'p> Search<'p> {
             },
             energy_evaluations: t.energy_evaluations,
             failed_steps: t.failed,
+            redrawn_moves: t.redrawn_moves,
+            redraws: t.redraws,
+            shortened_moves: t.shortened_moves,
+            broken_bonds: t.broken_bonds,
+            new_contacts: t.new_contacts,
             walkers: self.settings.walkers,
             seed: self.settings.seed,
             wall_seconds: self.wall_seconds(),
+            move_seconds: t.move_seconds,
         }
     }
 
@@ -558,12 +647,17 @@ impl<'p> Search<'p> {
             dissociated: !classification.intact,
             rejected_before_relax: false,
             fragments: classification.fragments,
+            draws: 0,
+            shortened: None,
+            broken_bonds: 0,
+            new_contacts: 0,
             relax_steps: relaxed.steps,
             energy_evaluations: relaxed.evaluations,
             minimum: Some(0),
             new_minimum: true,
             error: None,
             seconds: started.elapsed().as_secs_f64(),
+            move_seconds: 0.0,
         })
     }
 
@@ -588,13 +682,19 @@ impl<'p> Search<'p> {
             dissociated: outcome.rejected_before_relax,
             rejected_before_relax: outcome.rejected_before_relax,
             fragments: outcome.early_fragments.clone(),
+            draws: outcome.draws,
+            shortened: outcome.shortened,
+            broken_bonds: outcome.broken_bonds,
+            new_contacts: outcome.new_contacts,
             relax_steps: outcome.relax_steps,
             energy_evaluations: outcome.evaluations,
             minimum: None,
             new_minimum: false,
             error: outcome.error.clone(),
             seconds: outcome.seconds,
+            move_seconds: outcome.move_seconds,
         };
+        totals.move_seconds += outcome.move_seconds;
         if outcome.relax_steps > 0 || outcome.evaluations > 0 {
             totals.relaxations += 1;
             totals.relax_steps += outcome.relax_steps as u64;
@@ -603,6 +703,18 @@ impl<'p> Search<'p> {
         if outcome.rejected_before_relax {
             totals.rejected_before_relax += 1;
             totals.dissociated += 1;
+        }
+        if outcome.draws > 1 {
+            totals.redrawn_moves += 1;
+            totals.redraws += outcome.draws as u64 - 1;
+        }
+        if outcome.shortened.is_some() {
+            totals.shortened_moves += 1;
+        }
+        if outcome.broken_bonds > 0 {
+            totals.broken_bonds += 1;
+        } else if outcome.new_contacts > 0 {
+            totals.new_contacts += 1;
         }
         // The Metropolis draw is always made, so the stream does not depend on the branch.
         let draw: f64 = outcome.rng.random();

@@ -30,7 +30,7 @@ use std::path::{Path, PathBuf};
 use potentials::config::PotentialConfig;
 use serde::{Deserialize, Serialize};
 
-pub use crate::basin::Acceptance;
+pub use crate::basin::{Acceptance, NewContacts};
 use crate::moves::MoveOptions;
 use crate::relax::RelaxOptions;
 use crate::select::Selection;
@@ -117,6 +117,10 @@ pub struct SearchOptions {
     /// dissociation check is off, so a checked search stays on intact molecules).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub accept_dissociated: Option<bool>,
+    /// With the dissociation check: `"reject"` a displaced trial whose only
+    /// change is a new contact between molecule atoms (default, the seed
+    /// paper's rule: it counts as a dissociation) or `"relax"` it.
+    pub new_contacts: NewContacts,
     /// The molecules (atom selections); default: the bonded fragments of
     /// H, B, C, N, O, F, Si, P, S, Cl, As, Se, Br, Te, I atoms.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -140,6 +144,7 @@ impl Default for SearchOptions {
             mirror_images: DuplicateOptions::default().mirror_images,
             dissociation_check: None,
             accept_dissociated: None,
+            new_contacts: NewContacts::Reject,
             molecules: None,
             bond_tolerance: 0.5,
             checkpoint_seconds: 10.0,

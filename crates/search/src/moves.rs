@@ -16,6 +16,19 @@
 //! d₀ + Δd by the iterative back-transformation and restores constrained
 //! primitives by SHAKE, so they hold exactly. [`build_move`] makes any move
 //! from [`MoveOptions`], the `[moves]` part of a search config.
+//!
+//! **Every step gives a trial.** At large step widths a drawn step Δd may
+//! ask for coordinates that no geometry has (a bend through 180°, a bond
+//! through zero length, a fold of the coordinate map). The move then draws
+//! again from the same random stream — a new subset and new amplitudes —
+//! up to [`MoveOptions::max_redraws`] times. When every draw fails, the
+//! reachable part of the last one is taken ([`MoveOptions::shorten_last`]):
+//! 90 % of the fraction of the step that the back-transformation reached
+//! exactly before the wall, or half the step for a failure that reports no
+//! such fraction, halved again up to three times. Only when that fails too
+//! is the move an error ([`MoveError::Exhausted`]). [`Trial::draws`] and
+//! [`Trial::shortened`] say what happened; the draws come from the step's
+//! generator, so a search and its resumption make the same moves.
 
 use atoms::Structure;
 use constraints::{ConstrainedSystem, ConstraintError, CoordinateKind};
@@ -46,6 +59,14 @@ pub enum MoveError {
     /// SHAKE could not restore the constrained primitives after the step.
     #[error("restoring the constraints: {0}")]
     Constraints(ConstraintError),
+    /// No draw could be realized, nor the reachable part of the last one.
+    #[error("no realizable step in {draws} draws, nor a shortened one; the last: {last}")]
+    Exhausted {
+        /// Draws made.
+        draws: usize,
+        /// Why the last draw (or its shortened form) could not be realized.
+        last: Box<MoveError>,
+    },
 }
 
 // Wrapped errors are part of the message, not a `source()`: a search log
@@ -64,7 +85,10 @@ impl MoveError {
     pub fn is_unrealizable(&self) -> bool {
         matches!(
             self,
-            MoveError::ZeroDisplacement | MoveError::BackTransform(_) | MoveError::Constraints(_)
+            MoveError::ZeroDisplacement
+                | MoveError::BackTransform(_)
+                | MoveError::Constraints(_)
+                | MoveError::Exhausted { .. }
         )
     }
 }
@@ -76,6 +100,12 @@ pub struct Trial {
     pub structure: Structure,
     /// The Cartesian displacement applied to each atom in Å (zero for fixed atoms).
     pub displacement: Vec<[f64; 3]>,
+    /// Random steps drawn to make this trial (1 when the first was realized).
+    pub draws: usize,
+    /// The fraction of the last draw's step that was applied, when every
+    /// draw was unrealizable and its reachable part was taken; `None` for a
+    /// whole step.
+    pub shortened: Option<f64>,
 }
 
 impl Trial {
@@ -171,6 +201,8 @@ impl TrialMove for CartesianMove {
         Ok(Trial {
             structure,
             displacement,
+            draws: 1,
+            shortened: None,
         })
     }
 }
@@ -246,7 +278,19 @@ pub struct MoveOptions {
     /// paper does (default false). Only for structures that stay unwrapped:
     /// primitives refer to the periodic images chosen when they were built.
     pub reuse_basis: bool,
+    /// Further random steps drawn when a drawn curvilinear step cannot be
+    /// realized, before its reachable part is taken (default
+    /// [`DEFAULT_MAX_REDRAWS`]; 0: one draw only).
+    pub max_redraws: usize,
+    /// When every draw is unrealizable, apply the reachable part of the last
+    /// one instead of failing the step (default true).
+    pub shorten_last: bool,
 }
+
+/// Redraws allowed by default: measured on retinoic acid (constrained DIC
+/// 25 %, dr 2.5) and CH4/Ag(111) (constrained CDIC), where more than 99 %
+/// of the steps are realized within this many draws (BENCHMARKS.md).
+pub const DEFAULT_MAX_REDRAWS: usize = 20;
 
 impl Default for MoveOptions {
     fn default() -> Self {
@@ -258,6 +302,8 @@ impl Default for MoveOptions {
             subsystems: Vec::new(),
             realize: Realization::Curvilinear,
             reuse_basis: false,
+            max_redraws: DEFAULT_MAX_REDRAWS,
+            shorten_last: true,
         }
     }
 }
@@ -444,41 +490,33 @@ impl CurvilinearMove {
     }
 }
 
-impl TrialMove for CurvilinearMove {
-    fn name(&self) -> &str {
-        self.options.coords.name()
-    }
-
-    fn propose(&mut self, current: &Structure, rng: &mut dyn Rng) -> Result<Trial, MoveError> {
-        self.prepare(current)?;
-        let Some((_, system)) = &self.cached else {
-            return Err(MoveError::NoFreeCoordinates);
-        };
-        let mut delta = self.draw_step(system, rng)?;
+impl CurvilinearMove {
+    /// The trial for the coordinate step `delta`, already normalized to the
+    /// step width: realized as the options say.
+    fn realize(
+        &self,
+        system: &ConstrainedSystem,
+        current: &Structure,
+        linearization: &dic::Linearization,
+        delta: &[f64],
+    ) -> Result<Trial, MoveError> {
         let coordinates = system.system();
-        let linearization = coordinates
-            .linearize(current)
-            .map_err(MoveError::BackTransform)?;
-        let linear = coordinates
-            .linear_step(&linearization, &delta)
-            .map_err(MoveError::BackTransform)?;
-        let factor = normalization_factor(&linear, self.options.step_width)?;
         let mut structure = current.clone();
         let displacement: Vec<[f64; 3]> = match self.options.realize {
             Realization::Linear => {
+                let linear = coordinates
+                    .linear_step(linearization, delta)
+                    .map_err(MoveError::BackTransform)?;
                 for (p, d) in structure.positions.iter_mut().zip(&linear) {
                     for k in 0..3 {
-                        p[k] += factor * d[k];
+                        p[k] += d[k];
                     }
                 }
-                linear.iter().map(|d| d.map(|x| factor * x)).collect()
+                linear
             }
             Realization::Curvilinear => {
-                for x in &mut delta {
-                    *x *= factor;
-                }
                 let result = coordinates
-                    .back_transform_linearized(current, &delta, &linearization)
+                    .back_transform_linearized(current, delta, linearization)
                     .map_err(MoveError::BackTransform)?;
                 structure.positions = result.structure.positions;
                 system
@@ -495,6 +533,105 @@ impl TrialMove for CurvilinearMove {
         Ok(Trial {
             structure,
             displacement,
+            draws: 1,
+            shortened: None,
+        })
+    }
+
+    /// A drawn step scaled by the paper's normalization: its first-order
+    /// Cartesian image has largest component dr.
+    fn normalized_step(
+        &self,
+        system: &ConstrainedSystem,
+        linearization: &dic::Linearization,
+        rng: &mut dyn Rng,
+    ) -> Result<Vec<f64>, MoveError> {
+        let mut delta = self.draw_step(system, rng)?;
+        let linear = system
+            .system()
+            .linear_step(linearization, &delta)
+            .map_err(MoveError::BackTransform)?;
+        let factor = normalization_factor(&linear, self.options.step_width)?;
+        for x in &mut delta {
+            *x *= factor;
+        }
+        Ok(delta)
+    }
+}
+
+/// The fractions of an unrealizable step to try, largest first: 90 % of
+/// what the back-transformation reached before the wall, else one half;
+/// each halved up to three times.
+fn shortened_fractions(error: &MoveError) -> Vec<f64> {
+    let first = match error {
+        MoveError::BackTransform(DicError::Unreachable { reached, .. }) if *reached > 0.0 => {
+            0.9 * reached
+        }
+        _ => 0.5,
+    };
+    (0..4).map(|k| first / f64::from(1 << k)).collect()
+}
+
+impl TrialMove for CurvilinearMove {
+    fn name(&self) -> &str {
+        self.options.coords.name()
+    }
+
+    fn propose(&mut self, current: &Structure, rng: &mut dyn Rng) -> Result<Trial, MoveError> {
+        self.prepare(current)?;
+        let Some((_, system)) = &self.cached else {
+            return Err(MoveError::NoFreeCoordinates);
+        };
+        let linearization = system
+            .system()
+            .linearize(current)
+            .map_err(MoveError::BackTransform)?;
+        let draws = self.options.max_redraws + 1;
+        let mut error = MoveError::ZeroDisplacement;
+        let mut last_step: Option<Vec<f64>> = None;
+        for draw in 1..=draws {
+            let delta = match self.normalized_step(system, &linearization, rng) {
+                Ok(delta) => delta,
+                Err(e) if e.is_unrealizable() => {
+                    (error, last_step) = (e, None);
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            match self.realize(system, current, &linearization, &delta) {
+                Ok(trial) => {
+                    return Ok(Trial {
+                        draws: draw,
+                        ..trial
+                    });
+                }
+                Err(e) if e.is_unrealizable() => (error, last_step) = (e, Some(delta)),
+                Err(e) => return Err(e),
+            }
+        }
+        if draws == 1 && !self.options.shorten_last {
+            // One draw and nothing else tried: its own error says it all.
+            return Err(error);
+        }
+        if let Some(delta) = last_step.filter(|_| self.options.shorten_last) {
+            for fraction in shortened_fractions(&error) {
+                let part: Vec<f64> = delta.iter().map(|x| fraction * x).collect();
+                match self.realize(system, current, &linearization, &part) {
+                    Ok(trial) => {
+                        return Ok(Trial {
+                            draws,
+                            shortened: Some(fraction),
+                            ..trial
+                        });
+                    }
+                    Err(e) if e.is_unrealizable() => error = e,
+                    Err(e) => return Err(e),
+                }
+            }
+        }
+        Err(MoveError::Exhausted {
+            draws,
+            last: Box::new(error),
         })
     }
 }

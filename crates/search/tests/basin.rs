@@ -44,6 +44,7 @@ fn settings(steps: u64, walkers: usize, seed: u64, acceptance: Acceptance) -> Ba
         walkers,
         dissociation_check: false,
         accept_dissociated: true,
+        new_contacts: search::NewContacts::Reject,
         seed,
     }
 }

@@ -292,6 +292,10 @@ fn retinoic_acid_back_transformation_up_to_dr_2_5() -> Result<(), MoveError> {
                 &MoveOptions {
                     constrain,
                     fraction,
+                    // One draw, never shortened: what this test checks is
+                    // the back-transformation of each drawn step.
+                    max_redraws: 0,
+                    shorten_last: false,
                     ..options(MoveCoordinates::Dic, dr)
                 },
                 &start,
@@ -382,4 +386,112 @@ fn bad_options_are_errors() {
     for options in bad {
         assert!(build_move(&options, &start).is_err(), "{options:?}");
     }
+}
+
+/// Water with its stretches frozen has one DIC, the bend. At dr 30 Å every
+/// draw asks the bend to pass 0 or π: with single draws and no shortening
+/// the move is a clear error; with shortening it is the reachable part, a
+/// real bend strictly inside (0, π) with both bonds held.
+#[test]
+fn a_step_that_always_hits_a_wall_is_shortened_or_a_clear_error() -> Result<(), MoveError> {
+    let water = Structure::new(
+        vec![8, 1, 1],
+        vec![
+            [0.0, 0.0, 0.0],
+            [0.7572, 0.5865, 0.0],
+            [-0.7572, 0.5865, 0.0],
+        ],
+    );
+    let base = MoveOptions {
+        constrain: vec!["stretches".into()],
+        max_redraws: 3,
+        ..options(MoveCoordinates::Dic, 30.0)
+    };
+    let mut strict = build_move(
+        &MoveOptions {
+            shorten_last: false,
+            ..base.clone()
+        },
+        &water,
+    )?;
+    let mut shortening = build_move(&base, &water)?;
+    let before = bonds(&water);
+    for seed in 0..8 {
+        let error = match strict.propose(&water, &mut Xoshiro256PlusPlus::seed_from_u64(seed)) {
+            Ok(trial) => panic!("seed {seed}: realized {:?}", trial.structure.positions),
+            Err(error) => error,
+        };
+        assert!(error.is_unrealizable(), "{error}");
+        let text = error.to_string();
+        assert!(text.starts_with("no realizable step in 4 draws"), "{text}");
+        assert!(text.contains("cannot be realized"), "{text}");
+
+        let trial = shortening.propose(&water, &mut Xoshiro256PlusPlus::seed_from_u64(seed))?;
+        assert_eq!(trial.draws, 4);
+        let fraction = trial.shortened.unwrap_or(1.0);
+        assert!(fraction > 0.0 && fraction < 1.0, "seed {seed}: {fraction}");
+        for &(i, j, d0) in &before {
+            let d = trial.structure.distance(i, j).unwrap_or(f64::NAN);
+            assert!((d - d0).abs() < 1e-6, "bond {i}-{j}: {d0} → {d}");
+        }
+        let p = &trial.structure.positions;
+        let (u, v) = (
+            [p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]],
+            [p[2][0] - p[0][0], p[2][1] - p[0][1], p[2][2] - p[0][2]],
+        );
+        let dot: f64 = (0..3).map(|k| u[k] * v[k]).sum();
+        let norm = |w: [f64; 3]| w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let angle = (dot / (norm(u) * norm(v))).acos();
+        assert!(
+            angle > 0.01 && angle < std::f64::consts::PI - 0.01,
+            "{angle}"
+        );
+    }
+    Ok(())
+}
+
+/// Retinoic acid, constrained DIC 25 % at dr 2.5 (the paper's best Table I
+/// setting): single draws fail for some seeds; with redraws every seed
+/// gives a move, the same one for the same seed, with every bond held.
+#[test]
+fn redraws_give_every_seed_a_move_at_dr_2_5() -> Result<(), MoveError> {
+    let start = data("retinoic_acid.extxyz");
+    let before = bonds(&start);
+    let base = MoveOptions {
+        constrain: vec!["stretches".into()],
+        ..options(MoveCoordinates::Dic, 2.5)
+    };
+    let mut single = build_move(
+        &MoveOptions {
+            max_redraws: 0,
+            shorten_last: false,
+            ..base.clone()
+        },
+        &start,
+    )?;
+    let mut redrawing = build_move(&base, &start)?;
+    let mut again = build_move(&base, &start)?;
+    let (mut single_failures, mut redrawn) = (0, 0);
+    for seed in 0..12 {
+        let rng = || search::rng::step_rng(seed, 0, 1);
+        if single.propose(&start, &mut rng()).is_err() {
+            single_failures += 1;
+        }
+        let trial = redrawing.propose(&start, &mut rng())?;
+        let repeat = again.propose(&start, &mut rng())?;
+        assert_eq!(trial, repeat, "seed {seed}");
+        if trial.draws > 1 {
+            redrawn += 1;
+        }
+        for &(i, j, d0) in &before {
+            let d = trial.structure.distance(i, j).unwrap_or(f64::NAN);
+            assert!(
+                (d - d0).abs() < 1e-6,
+                "seed {seed}: bond {i}-{j}: {d0} → {d}"
+            );
+        }
+    }
+    eprintln!("dr 2.5: {single_failures} of 12 single draws failed, {redrawn} moves redrawn");
+    assert!(single_failures > 0 && redrawn >= single_failures);
+    Ok(())
 }
