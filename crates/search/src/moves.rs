@@ -60,7 +60,10 @@ pub enum MoveError {
     #[error("restoring the constraints: {0}")]
     Constraints(ConstraintError),
     /// No draw could be realized, nor the reachable part of the last one.
-    #[error("no realizable step in {draws} draws, nor a shortened one; the last: {last}")]
+    #[error(
+        "no realizable step in {draws} draw{}, nor a shortened one; the last: {last}",
+        if *draws == 1 { "" } else { "s" }
+    )]
     Exhausted {
         /// Draws made.
         draws: usize,
