@@ -14,6 +14,7 @@ pub mod analyze;
 pub mod coords;
 pub mod energy;
 pub mod move_cmd;
+pub mod plot;
 pub mod potential_args;
 pub mod relax;
 pub mod search;
