@@ -5,11 +5,15 @@
 //! geomeTRIC, installed into a throwaway virtualenv under `target/`) in the
 //! same run, prints a Markdown table per group and writes
 //! `target/bench/GROUP.json`.
+//!
+//! `cargo xtask bench-paper` runs the seed paper's tables and figures and
+//! writes them beside the paper's numbers (`docs/paper`).
 
 mod bench;
 mod dic;
 mod internals;
 mod neighbours;
+mod paper;
 mod potentials;
 mod relax;
 mod search;
@@ -24,10 +28,11 @@ fn main() -> Result<()> {
     let rest: Vec<String> = args.collect();
     match task.as_deref() {
         Some("bench") => bench::run(&rest),
-        Some(other) => bail!("unknown task `{other}`; tasks: bench"),
+        Some("bench-paper") => paper::run(&rest),
+        Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper"),
         None => {
             println!(
-                "usage: cargo xtask bench [GROUP...]   groups: {}",
+                "usage: cargo xtask bench [GROUP...]   groups: {}\n       cargo xtask bench-paper [--help]",
                 bench::group_names().join(", ")
             );
             Ok(())
