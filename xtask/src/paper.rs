@@ -392,9 +392,7 @@ fn run_one(curvhop: &Path, engine: Engine, run: &Run) -> Result<bool> {
     let config_path = run.dir.join("run.toml");
     let out = run.dir.join("out");
     let same_config = std::fs::read_to_string(&config_path).is_ok_and(|old| old == config);
-    if same_config
-        && read_run(&out).is_ok_and(|f| f.summary["steps"].as_u64() == Some(run.steps))
-    {
+    if same_config && read_run(&out).is_ok_and(|f| f.summary["steps"].as_u64() == Some(run.steps)) {
         return Ok(true);
     }
     let resume = same_config && out.join("checkpoint.json").exists();
@@ -475,7 +473,10 @@ fn molecule_of(structure: &Structure) -> Structure {
             [origin[0] + d[0], origin[1] + d[1], origin[2] + d[2]]
         })
         .collect();
-    Structure::new(keep.iter().map(|&i| structure.numbers[i]).collect(), positions)
+    Structure::new(
+        keep.iter().map(|&i| structure.numbers[i]).collect(),
+        positions,
+    )
 }
 
 // ---------------------------------------------------------------- Table I
@@ -731,7 +732,12 @@ fn combined(runs: &[&Finished], of: usize, comparer: Comparer) -> Result<(usize,
     let mut store = MinimaStore::new(comparer.clone());
     let mut others = MinimaStore::new(comparer);
     for (k, run) in runs.iter().enumerate() {
-        for minimum in run.checkpoint.minima.iter().filter(|m| m.classification.intact) {
+        for minimum in run
+            .checkpoint
+            .minima
+            .iter()
+            .filter(|m| m.classification.intact)
+        {
             store.record(
                 &minimum.structure,
                 minimum.energy,
@@ -1211,7 +1217,10 @@ pub fn run(args: &[String]) -> Result<()> {
                 .collect()
         };
         let avg = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let (cc_d, cdic_d) = (avg(&by(true, "dissociations")), avg(&by(false, "dissociations")));
+        let (cc_d, cdic_d) = (
+            avg(&by(true, "dissociations")),
+            avg(&by(false, "dissociations")),
+        );
         let (cc_new, cdic_new) = (
             by(true, "new_structures")
                 .iter()
@@ -1248,7 +1257,10 @@ pub fn run(args: &[String]) -> Result<()> {
         let sites = SurfaceSites::detect(&reference, &molecule)?;
         let mut all: Vec<(Moves, Vec<Finished>)> = Vec::new();
         for (moves, steps) in &ch4 {
-            all.push((moves.clone(), read(System::MethaneAg, moves, *steps, "ch4")?));
+            all.push((
+                moves.clone(),
+                read(System::MethaneAg, moves, *steps, "ch4")?,
+            ));
         }
         let _ = writeln!(
             report,
@@ -1274,14 +1286,23 @@ pub fn run(args: &[String]) -> Result<()> {
                 }
             }
             let per = options.seeds as f64;
-            let kinds = [SiteKind::Top, SiteKind::Bridge, SiteKind::Fcc, SiteKind::Hcp];
+            let kinds = [
+                SiteKind::Top,
+                SiteKind::Bridge,
+                SiteKind::Fcc,
+                SiteKind::Hcp,
+            ];
             let site_text: Vec<String> = kinds
                 .iter()
                 .map(|k| format!("{:.0}", site_counts.get(k).copied().unwrap_or(0.0) / per))
                 .collect();
             let unique: Vec<f64> = finished
                 .iter()
-                .map(|f| f.summary["unique_intact_minima"].as_f64().unwrap_or(f64::NAN))
+                .map(|f| {
+                    f.summary["unique_intact_minima"]
+                        .as_f64()
+                        .unwrap_or(f64::NAN)
+                })
                 .collect();
             let _ = writeln!(
                 report,
@@ -1362,9 +1383,11 @@ pub fn run(args: &[String]) -> Result<()> {
         std::fs::write(options.out.join("ch4_products.svg"), stacked_plot(&bars))?;
         // Claims.
         let site_kinds = |row: &Value| {
-            row["sites_per_run"]
-                .as_object()
-                .map_or(0, |m| m.values().filter(|v| v.as_f64().unwrap_or(0.0) > 0.0).count())
+            row["sites_per_run"].as_object().map_or(0, |m| {
+                m.values()
+                    .filter(|v| v.as_f64().unwrap_or(0.0) > 0.0)
+                    .count()
+            })
         };
         if let Some(cc) = rows.first() {
             let cdic_all = rows[1..].iter().any(|r| site_kinds(r) == 4);
@@ -1383,11 +1406,18 @@ pub fn run(args: &[String]) -> Result<()> {
             let cc_steps = mean(&cc["curvhop"]["mean_relax_steps"]);
             let constrained: Vec<f64> = rows[1..]
                 .iter()
-                .filter(|r| r["method"].as_str().is_some_and(|m| m.starts_with("constr.")))
+                .filter(|r| {
+                    r["method"]
+                        .as_str()
+                        .is_some_and(|m| m.starts_with("constr."))
+                })
                 .map(|r| mean(&r["curvhop"]["mean_relax_steps"]))
                 .collect();
             if !constrained.is_empty() {
-                let worst = constrained.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let worst = constrained
+                    .iter()
+                    .copied()
+                    .fold(f64::NEG_INFINITY, f64::max);
                 let best = constrained.iter().copied().fold(f64::INFINITY, f64::min);
                 claims.push(Claim {
                     claim: "constrained CDIC relaxations of CH4 on Ag(111) are shorter than CC ones (paper: 267–309 against 528 BFGS steps)",

@@ -195,4 +195,3 @@ pub fn format_tick(t: f64) -> String {
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     }
 }
-

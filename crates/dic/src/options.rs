@@ -20,6 +20,12 @@ pub struct BackTransformOptions {
     /// Times a Newton step may be halved when it would increase the residual
     /// norm before the back-transformation gives up (default 12).
     pub max_halvings: usize,
+    /// The continuation along d₀ + t Δd stops when the part of the step it
+    /// tries falls below this fraction (default 1/1024): the step is then
+    /// unreachable from the last point reached. A coarser value finds a wall
+    /// sooner (fewer Newton solves close to it) and reports the reached
+    /// fraction less precisely.
+    pub min_portion: f64,
 }
 
 impl Default for BackTransformOptions {
@@ -29,6 +35,7 @@ impl Default for BackTransformOptions {
             step_tolerance: 1e-8,
             max_iterations: 50,
             max_halvings: 12,
+            min_portion: 1.0 / 1024.0,
         }
     }
 }
@@ -95,6 +102,13 @@ impl DicOptions {
                 name: "max_iterations",
                 value: 0.0,
                 expected: "at least one iteration",
+            });
+        }
+        if !(b.min_portion > 0.0 && b.min_portion <= 0.5) {
+            return Err(DicError::InvalidOption {
+                name: "min_portion",
+                value: b.min_portion,
+                expected: "a fraction of the step in (0, 0.5]",
             });
         }
         self.internals.validate()?;

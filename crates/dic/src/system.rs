@@ -390,10 +390,6 @@ pub fn generalized_inverse(b: MatRef<'_, f64>) -> Result<Mat<f64>, DicError> {
 /// they only need to be close enough for the next Newton solve to start from.
 const INTERMEDIATE_TOLERANCE: f64 = 1e-6;
 
-/// The continuation gives up when the remaining step would be cut below
-/// this fraction of the whole.
-const MIN_PORTION: f64 = 1.0 / 1024.0;
-
 /// A bond shorter than this (Å) is a wall of the coordinate map.
 const WALL_BOND: f64 = 0.3;
 
@@ -815,7 +811,7 @@ impl CoordinateSystem {
     /// `max_halvings` times). When a Newton solve fails all the same, the
     /// step Δd is followed in parts along d₀ + t Δd (continuation, the part
     /// halved after each failure and doubled after each success, intermediate
-    /// targets to 1e-6); if the part falls below 1/1024 of the step, or the
+    /// targets to 1e-6); if the part falls below `min_portion` of the step (1/1024 by default), or the
     /// iterations of all solves exceed 8 × `max_iterations`, the result is
     /// [`DicError::NoConvergence`], never a silently wrong geometry.
     pub fn back_transform(
@@ -956,13 +952,13 @@ impl CoordinateSystem {
                     // Stalled: not even 1/1024 of the rest can be followed
                     // from the last point reached. That point is exact, so
                     // the step is unreachable along its path from there.
-                    if portion < MIN_PORTION && done > 0.0 {
+                    if portion < options.min_portion && done > 0.0 {
                         return Err(DicError::Unreachable {
                             reached: done,
                             reason: block.wall(&x, amplification),
                         });
                     }
-                    if portion < MIN_PORTION || iterations >= options.max_iterations * 8 {
+                    if portion < options.min_portion || iterations >= options.max_iterations * 8 {
                         return Err(DicError::NoConvergence {
                             iterations,
                             residual,

@@ -24,8 +24,8 @@
 //! up to [`MoveOptions::max_redraws`] times. When every draw fails, the
 //! reachable part of the last one is taken ([`MoveOptions::shorten_last`]):
 //! 90 % of the fraction of the step that the back-transformation reached
-//! exactly before the wall, or half the step for a failure that reports no
-//! such fraction, halved again up to three times. Only when that fails too
+//! exactly before the wall, halved again up to three times, or for a failure
+//! that reports no such fraction half the step, halved down to 1/256. Only when that fails too
 //! is the move an error ([`MoveError::Exhausted`]). [`Trial::draws`] and
 //! [`Trial::shortened`] say what happened; the draws come from the step's
 //! generator, so a search and its resumption make the same moves.
@@ -61,12 +61,15 @@ pub enum MoveError {
     Constraints(ConstraintError),
     /// No draw could be realized, nor the reachable part of the last one.
     #[error(
-        "no realizable step in {draws} draw{}, nor a shortened one; the last: {last}",
-        if *draws == 1 { "" } else { "s" }
+        "no realizable step in {draws} draw{}{}; the last: {last}",
+        if *draws == 1 { "" } else { "s" },
+        if *shortened { ", nor a shortened one" } else { "" }
     )]
     Exhausted {
         /// Draws made.
         draws: usize,
+        /// Shortened forms of the last draw were tried too.
+        shortened: bool,
         /// Why the last draw (or its shortened form) could not be realized.
         last: Box<MoveError>,
     },
@@ -290,6 +293,10 @@ pub struct MoveOptions {
     pub shorten_last: bool,
 }
 
+/// The continuation's smallest part of a step in trial moves (see
+/// `dic::BackTransformOptions::min_portion`).
+pub const MOVE_MIN_PORTION: f64 = 1.0 / 16.0;
+
 /// Redraws allowed by default: measured on retinoic acid (constrained DIC
 /// 25 %, dr 2.5) and CH4/Ag(111) (constrained CDIC), where more than 99 %
 /// of the steps are realized within this many draws (BENCHMARKS.md).
@@ -425,9 +432,15 @@ impl CurvilinearMove {
                 "a curvilinear move needs coords = dic or cdic".into(),
             ));
         }
+        let mut dic = DicOptions::default();
+        // A draw that runs into a wall is drawn again, so the wall need not
+        // be located to 1/1024 of the step: 1/16 finds it in a third of the
+        // Newton solves (BENCHMARKS.md, moves) and still gives the reached
+        // fraction that a shortened last draw uses.
+        dic.back_transform.min_portion = MOVE_MIN_PORTION;
         let mut mover = Self {
             options,
-            dic: DicOptions::default(),
+            dic,
             cached: None,
         };
         let system = mover.build(reference)?;
@@ -563,16 +576,16 @@ impl CurvilinearMove {
 }
 
 /// The fractions of an unrealizable step to try, largest first: 90 % of
-/// what the back-transformation reached before the wall, else one half;
-/// each halved up to three times.
+/// what the back-transformation reached before the wall, halved up to three
+/// times; without a reached fraction (the wall lies within the
+/// continuation's first part), one half down to 1/256.
 fn shortened_fractions(error: &MoveError) -> Vec<f64> {
-    let first = match error {
+    match error {
         MoveError::BackTransform(DicError::Unreachable { reached, .. }) if *reached > 0.0 => {
-            0.9 * reached
+            (0..4).map(|k| 0.9 * reached / f64::from(1 << k)).collect()
         }
-        _ => 0.5,
-    };
-    (0..4).map(|k| first / f64::from(1 << k)).collect()
+        _ => (1..=8).map(|k| 1.0 / f64::from(1 << k)).collect(),
+    }
 }
 
 impl TrialMove for CurvilinearMove {
@@ -616,7 +629,9 @@ impl TrialMove for CurvilinearMove {
             // One draw and nothing else tried: its own error says it all.
             return Err(error);
         }
-        if let Some(delta) = last_step.filter(|_| self.options.shorten_last) {
+        let shorten = last_step.filter(|_| self.options.shorten_last);
+        let shortened = shorten.is_some();
+        if let Some(delta) = shorten {
             for fraction in shortened_fractions(&error) {
                 let part: Vec<f64> = delta.iter().map(|x| fraction * x).collect();
                 match self.realize(system, current, &linearization, &part) {
@@ -634,6 +649,7 @@ impl TrialMove for CurvilinearMove {
         }
         Err(MoveError::Exhausted {
             draws,
+            shortened,
             last: Box::new(error),
         })
     }

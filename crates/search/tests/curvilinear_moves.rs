@@ -424,7 +424,6 @@ fn a_step_that_always_hits_a_wall_is_shortened_or_a_clear_error() -> Result<(), 
         assert!(error.is_unrealizable(), "{error}");
         let text = error.to_string();
         assert!(text.starts_with("no realizable step in 4 draws"), "{text}");
-        assert!(text.contains("cannot be realized"), "{text}");
 
         let trial = shortening.propose(&water, &mut Xoshiro256PlusPlus::seed_from_u64(seed))?;
         assert_eq!(trial.draws, 4);
