@@ -202,7 +202,7 @@ pub fn run(args: Args) -> Result<()> {
             structure.clone(),
             config.relax.clone(),
             molecules_for(&structure)?,
-            s.duplicates(),
+            config.duplicates.clone(),
             settings,
             context,
         )?

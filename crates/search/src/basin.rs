@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use crate::classify::{Classification, ClassifyError, Molecules};
 use crate::moves::TrialMove;
 use crate::observe::{Observer, ObserverError};
-use crate::relax::{RelaxError, RelaxOptions, relax};
+use crate::relax::{RelaxError, RelaxOptions, Relaxed, relax};
 use crate::rng::step_rng;
 use crate::store::{Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError};
 
@@ -243,6 +243,45 @@ struct Shared<'a> {
     relax: &'a RelaxOptions,
     molecules: &'a Molecules,
     settings: &'a BasinSettings,
+    polish_fmax: f64,
+}
+
+/// Relax `structure`, then, when converged and `polish_fmax` is below the
+/// relaxation's fmax, relax on to `polish_fmax` (the store's polish; its steps
+/// and evaluations are added). A polish that stops at `max_steps` keeps its
+/// last structure when that still meets the relaxation's fmax.
+pub fn relax_polished(
+    potential: &dyn Potential,
+    structure: &Structure,
+    options: &RelaxOptions,
+    polish_fmax: f64,
+) -> Result<Relaxed, RelaxError> {
+    let relaxed = relax(potential, structure, options)?;
+    if !relaxed.converged || polish_fmax >= options.fmax {
+        return Ok(relaxed);
+    }
+    let polish = RelaxOptions {
+        fmax: polish_fmax,
+        ..options.clone()
+    };
+    let polished = relax(potential, &relaxed.structure, &polish)?;
+    let (steps, evaluations) = (
+        relaxed.steps + polished.steps,
+        relaxed.evaluations + polished.evaluations,
+    );
+    let best = if polished.fmax <= options.fmax {
+        Relaxed {
+            converged: true,
+            ..polished
+        }
+    } else {
+        relaxed
+    };
+    Ok(Relaxed {
+        steps,
+        evaluations,
+        ..best
+    })
 }
 
 impl Shared<'_> {
@@ -283,7 +322,12 @@ impl Shared<'_> {
                     outcome.rejected_before_relax = true;
                     outcome.early_fragments = c.fragments.clone();
                 } else if outcome.error.is_none() {
-                    match relax(self.potential, &trial.structure, self.relax) {
+                    match relax_polished(
+                        self.potential,
+                        &trial.structure,
+                        self.relax,
+                        self.polish_fmax,
+                    ) {
                         Err(error) => outcome.error = Some(format!("relaxation: {error}")),
                         Ok(relaxed) => {
                             outcome.relax_steps = relaxed.steps;
@@ -385,9 +429,9 @@ impl<'p> Search<'p> {
                 "the checkpoint's walkers or minima are missing".into(),
             ));
         }
-        let comparer = Comparer::new(
+        let comparer = Comparer::for_molecules(
             &checkpoint.minima[0].structure,
-            molecules.atoms(),
+            &molecules,
             checkpoint.duplicates.clone(),
         )?;
         let store = MinimaStore::restore(comparer, checkpoint.minima)?;
@@ -515,8 +559,13 @@ impl<'p> Search<'p> {
     /// Relax the start: minimum 0, where every walker begins.
     fn start(&mut self) -> Result<StepRecord, SearchError> {
         let started = Instant::now();
-        let relaxed =
-            relax(self.potential, &self.reference, &self.relax).map_err(SearchError::Start)?;
+        let relaxed = relax_polished(
+            self.potential,
+            &self.reference,
+            &self.relax,
+            self.duplicates.polish_fmax,
+        )
+        .map_err(SearchError::Start)?;
         if !relaxed.converged {
             return Err(SearchError::Start(RelaxError::InvalidOption {
                 key: "max_steps",
@@ -525,11 +574,8 @@ impl<'p> Search<'p> {
             }));
         }
         let classification = self.molecules.classify(&relaxed.structure)?;
-        let comparer = Comparer::new(
-            &relaxed.structure,
-            self.molecules.atoms(),
-            self.duplicates.clone(),
-        )?;
+        let comparer =
+            Comparer::for_molecules(&relaxed.structure, &self.molecules, self.duplicates.clone())?;
         let mut store = MinimaStore::new(comparer);
         store.record(&relaxed.structure, relaxed.energy, &classification, 0, 0)?;
         self.walkers = (0..self.settings.walkers)
@@ -692,6 +738,7 @@ impl<'p> Search<'p> {
                 relax: &self.relax,
                 molecules: &self.molecules,
                 settings: &self.settings,
+                polish_fmax: self.duplicates.polish_fmax,
             };
             let walkers = &self.walkers[first..first + active];
             let movers = &mut movers[first..first + active];

@@ -19,6 +19,11 @@
 //! [moves]
 //! coords = "cdic"                # search::moves::MoveOptions
 //! step_width = 1.25
+//!
+//! [duplicates]                     # search::store::DuplicateOptions
+//! polish_fmax = 0.001              # eV/Å: relax on to this before comparing
+//! rmsd_tolerance = 0.125           # Å, heavy atoms, molecules
+//! energy_tolerance = 0.001         # eV
 //! ```
 //!
 //! TOML (via the `toml` crate) because it is what lumol and Cargo users
@@ -103,12 +108,6 @@ pub struct SearchOptions {
     pub acceptance: Acceptance,
     /// Independent chains run side by side, seeds derived from the one seed.
     pub walkers: usize,
-    /// Duplicate detection: energies closer than this may be one minimum (eV, or ε).
-    pub energy_tolerance: f64,
-    /// Duplicate detection: largest atom displacement within one minimum (Å, or σ).
-    pub position_tolerance: f64,
-    /// Gas phase: count mirror images as one minimum.
-    pub mirror_images: bool,
     /// Reject trials whose molecular bonds changed before relaxing them
     /// (default: on for curvilinear moves, off for Cartesian ones).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -135,9 +134,6 @@ impl Default for SearchOptions {
             kt: None,
             acceptance: Acceptance::Lowest,
             walkers: 1,
-            energy_tolerance: DuplicateOptions::default().energy_tolerance,
-            position_tolerance: DuplicateOptions::default().position_tolerance,
-            mirror_images: DuplicateOptions::default().mirror_images,
             dissociation_check: None,
             accept_dissociated: None,
             molecules: None,
@@ -151,15 +147,6 @@ impl SearchOptions {
     /// k_B·T in the model's energy unit: `kT` if given, else k_B × temperature (eV).
     pub fn kt(&self) -> f64 {
         self.kt.unwrap_or(BOLTZMANN_EV_PER_K * self.temperature)
-    }
-
-    /// The duplicate-detection settings.
-    pub fn duplicates(&self) -> DuplicateOptions {
-        DuplicateOptions {
-            energy_tolerance: self.energy_tolerance,
-            position_tolerance: self.position_tolerance,
-            mirror_images: self.mirror_images,
-        }
     }
 }
 
@@ -209,6 +196,9 @@ pub struct Config {
     /// Trial moves (`search::moves::MoveOptions`).
     #[serde(default)]
     pub moves: MoveOptions,
+    /// What makes two minima one: polish, tolerances (`search::store::DuplicateOptions`).
+    #[serde(default)]
+    pub duplicates: DuplicateOptions,
 }
 
 /// Levenshtein edit distance between two keys.
@@ -381,8 +371,6 @@ impl Config {
         }
         let positive = [
             ("temperature", s.temperature),
-            ("energy_tolerance", s.energy_tolerance),
-            ("position_tolerance", s.position_tolerance),
             ("checkpoint_seconds", s.checkpoint_seconds),
         ];
         for (key, value) in positive {
@@ -411,6 +399,15 @@ impl Config {
                 "bond_tolerance",
                 s.bond_tolerance.to_string(),
                 "a finite number ≥ 0 (Å)",
+            ));
+        }
+        if let Err(crate::store::StoreError::Tolerance { key, value }) = self.duplicates.validate()
+        {
+            return Err(invalid(
+                "duplicates",
+                key,
+                value.to_string(),
+                "a finite number > 0",
             ));
         }
         if let Err(crate::relax::RelaxError::InvalidOption {

@@ -1,53 +1,128 @@
 //! The minima store: unique minima, their visits, and duplicate detection.
 //!
-//! Two minima are the same when their energies agree within
-//! `energy_tolerance` and some symmetry of the problem maps one onto the
-//! other with every atom within `position_tolerance`, atoms of one element
-//! being interchangeable:
+//! # What makes two relaxed structures one minimum
 //!
-//! - gas phase: any rigid motion (and, with `mirror_images`, inversion);
-//! - periodic systems: the lattice translations (minimum image) and the
-//!   symmetry operations of the substrate — the atoms outside the molecules,
-//!   e.g. a slab — found once from the reference: rotations about the surface
-//!   normal and mirror planes containing it that map the lattice and the
-//!   substrate onto themselves, combined with the translations that do so.
+//! Every relaxed structure is first *polished*: the search relaxes it on to
+//! `polish_fmax` (default 1e-3 eV/Å) before it is compared or stored, so two
+//! relaxations into one basin that stopped at the search's `fmax` (0.025 eV/Å,
+//! the seed paper's) on different sides of a flat minimum end up next to each
+//! other (see `basin`; the polish steps count as relaxation steps and energy
+//! evaluations). Two polished structures are then the same minimum when their
+//! energies agree within `energy_tolerance` (default 1e-3 eV) and their
+//! geometries match under the problem's symmetry. What "match" means depends
+//! on whether the system has molecules ([`Identity`]):
+//!
+//! - **Conformers** (systems with molecules: a molecule in the gas phase, an
+//!   adsorbate on a surface): the molecules' *heavy* atoms are compared (all
+//!   atoms of a molecule with fewer than three heavy atoms, e.g. CH4 or H2O,
+//!   whose orientation heavy atoms cannot see), and the root-mean-square
+//!   deviation must be at most `rmsd_tolerance` (default 0.125 Å) under some
+//!   permutation that maps the compared atoms' bond graph (the reference's
+//!   molecular bonds among them) onto itself — so rotated methyl groups and
+//!   the swapped oxygens of a carboxylate are one conformer — and
+//!   - in the gas phase, the best rigid superposition (Horn's quaternion
+//!     method), and with `mirror_images` the mirror image too; atoms outside
+//!     the molecules, if any, are compared as well;
+//!   - under periodic boundaries, one of the substrate's symmetry operations
+//!     (see below) with the lattice translations (minimum image): site and
+//!     orientation identity, the seed paper's "symmetry-inequivalent positions
+//!     and orientations". The substrate itself (the atoms outside the
+//!     molecules) is not compared, so its own relaxation never makes two
+//!     minima different.
+//! - **Atoms** (no molecules: Lennard-Jones or metal clusters, bare slabs):
+//!   every atom (every free atom under periodic boundaries) must lie within
+//!   `position_tolerance` (default 0.1 Å, or σ) of its partner after the best
+//!   symmetry operation and permutation of like atoms; in the gas phase any
+//!   rigid motion (and, with `mirror_images`, inversion); under periodic
+//!   boundaries the substrate symmetries below.
+//!
+//! The substrate symmetries (periodic systems with atoms outside the
+//! molecules, e.g. a slab) are found once from the reference: rotations about
+//! the surface normal and mirror planes containing it that map the lattice
+//! and the substrate onto themselves, combined with the translations that do
+//! so (for a (2×2) fcc(111) slab: C3v times four primitive translations).
+//!
+//! The start (minimum 0) is stored like any other minimum, so a relaxation
+//! that ends in the start's basin is a revisit of the start by this same
+//! definition.
+//!
+//! # How it is computed
 //!
 //! A cheap fingerprint screens candidates first: for each pair of elements,
-//! the sorted list of (minimum-image) interatomic distances. It is invariant
-//! under all of the above, and sorted lists of structures within
-//! `position_tolerance` of each other differ by at most twice that, so the
-//! screen never discards a true duplicate. Survivors are superposed: for the
-//! gas phase, candidate rotations come from matching an anchor pair of atoms,
-//! then each is refined by optimal assignment (Hungarian) and superposition
-//! (Horn); for periodic systems every substrate symmetry is tried with an
-//! optimal assignment of the free atoms.
+//! the sorted list of (minimum-image) distances between compared atoms (all
+//! pairs but fixed–fixed ones for atom identity). It is invariant under all
+//! the operations above, and the screen never discards a true duplicate: two
+//! structures within `position_tolerance` of each other have sorted lists that
+//! differ by at most twice that per entry; two structures m atoms of which lie
+//! within an RMSD δ have lists whose squared differences sum to at most
+//! 2(m − 1)·m·δ² (rearrangement inequality). Survivors are superposed: in the
+//! gas phase, starting rotations come from the atoms' own order (atoms keep
+//! their indices during a search; conformers only) and from matching an
+//! anchor pair of atoms, each refined by alternating optimal assignment
+//! (Hungarian, within classes of equivalent atoms) and superposition; under
+//! periodic boundaries every substrate symmetry is tried with an optimal
+//! assignment. Equivalent atoms are those of one element for atom identity,
+//! and one colour of the bond graph's colour refinement (Weisfeiler–Lehman:
+//! element, then the multiset of neighbours' colours, repeated) for
+//! conformers; a conformer match counts only when its permutation maps every
+//! compared bond onto a compared bond, i.e. is a graph automorphism.
 
 use atoms::{CellError, Structure};
 use serde::{Deserialize, Serialize};
 
-use crate::classify::Classification;
+use crate::classify::{self, Classification, ClassifyError, Molecules};
 use crate::geometry::{self, IDENTITY, Lattice, apply, assignment, best_rotation, dot, norm, sub};
 
-/// Settings of duplicate detection.
+/// Default `energy_tolerance` (eV, or ε).
+pub const DEFAULT_ENERGY_TOLERANCE: f64 = 1e-3;
+/// Default `position_tolerance` of atom identity (Å, or σ).
+pub const DEFAULT_POSITION_TOLERANCE: f64 = 0.1;
+/// Default `rmsd_tolerance` of conformer identity (Å).
+pub const DEFAULT_RMSD_TOLERANCE: f64 = 0.125;
+/// Default `polish_fmax` (eV/Å, or ε/σ).
+pub const DEFAULT_POLISH_FMAX: f64 = 1e-3;
+
+/// Bond tolerance used by [`Comparer::new`] to find the molecular graph (Å; the seed paper's 0.5).
+const BOND_TOLERANCE: f64 = 0.5;
+
+/// Settings of duplicate detection (the config's `[duplicates]` table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DuplicateOptions {
     /// Energies closer than this are candidates for the same minimum (eV, or ε in reduced units).
     pub energy_tolerance: f64,
-    /// Largest displacement of any atom between two structures of the same minimum
-    /// after the best symmetry operation and permutation (Å, or σ).
+    /// Atom identity (no molecules): largest displacement of any atom between two
+    /// structures of the same minimum after the best symmetry operation and permutation (Å, or σ).
     pub position_tolerance: f64,
+    /// Conformer identity (molecules): largest root-mean-square deviation of the
+    /// compared atoms (heavy atoms) within one minimum (Å).
+    pub rmsd_tolerance: f64,
     /// Gas phase only: a minimum and its mirror image count as one (as GMIN counts them).
     pub mirror_images: bool,
+    /// Every relaxed structure is relaxed on to this largest force before it is
+    /// compared and stored (eV/Å, or ε/σ); a value ≥ the `[relax]` fmax polishes nothing.
+    pub polish_fmax: f64,
 }
 
 impl Default for DuplicateOptions {
     fn default() -> Self {
         Self {
-            energy_tolerance: 1e-3,
-            position_tolerance: 0.1,
+            energy_tolerance: DEFAULT_ENERGY_TOLERANCE,
+            position_tolerance: DEFAULT_POSITION_TOLERANCE,
+            rmsd_tolerance: DEFAULT_RMSD_TOLERANCE,
             mirror_images: true,
+            polish_fmax: DEFAULT_POLISH_FMAX,
         }
+    }
+}
+
+impl DuplicateOptions {
+    /// Check that every tolerance is a finite number > 0, naming the first that is not.
+    pub fn validate(&self) -> Result<(), StoreError> {
+        check_positive("energy_tolerance", self.energy_tolerance)?;
+        check_positive("position_tolerance", self.position_tolerance)?;
+        check_positive("rmsd_tolerance", self.rmsd_tolerance)?;
+        check_positive("polish_fmax", self.polish_fmax)
     }
 }
 
@@ -65,6 +140,9 @@ pub enum StoreError {
     /// The reference's cell is unusable.
     #[error("cell: {0}")]
     Cell(#[from] CellError),
+    /// The molecular bonds of the reference could not be found.
+    #[error("molecular graph: {0}")]
+    Bonds(#[from] ClassifyError),
     /// A structure does not match the reference's atoms.
     #[error("structure has atoms {found:?}, the reference {expected:?}")]
     Atoms {
@@ -73,6 +151,17 @@ pub enum StoreError {
         /// The structure's.
         found: String,
     },
+}
+
+/// How structures are compared: decided by whether the system has molecules.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Identity {
+    /// No molecules: every (free) atom within `position_tolerance`, like atoms interchangeable.
+    Atoms,
+    /// Molecules: heavy atoms (all atoms of molecules with < 3 heavy atoms) within
+    /// `rmsd_tolerance` RMSD under the bond graph's automorphisms.
+    Conformers,
 }
 
 /// A rigid operation x → R x + t (Å).
@@ -102,6 +191,16 @@ pub struct Fingerprint {
     lists: Vec<((u8, u8), Vec<f64>)>,
 }
 
+/// An optimal assignment of compared atoms of one structure to another's.
+struct Matching {
+    /// Largest distance of an assigned pair (Å).
+    worst: f64,
+    /// Sum of squared distances (Å²).
+    sum_sq: f64,
+    /// (atom of the moved structure, atom of the target).
+    pairs: Vec<(usize, usize)>,
+}
+
 /// Decides whether two relaxed structures of one system are the same minimum.
 #[derive(Clone, Debug)]
 pub struct Comparer {
@@ -112,6 +211,13 @@ pub struct Comparer {
     /// Substrate symmetries (periodic systems with a substrate); empty otherwise.
     operations: Vec<SymmetryOp>,
     substrate: Vec<usize>,
+    identity: Identity,
+    /// The atoms compared, ascending.
+    compared: Vec<usize>,
+    /// Per atom, its class of interchangeable atoms (`u32::MAX` when not compared).
+    class: Vec<u32>,
+    /// Bonds among compared atoms (conformer identity), pairs i < j, sorted.
+    bonds: Vec<[usize; 2]>,
 }
 
 fn check_positive(key: &'static str, value: f64) -> Result<(), StoreError> {
@@ -135,20 +241,136 @@ fn rotation_about(n: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
     r
 }
 
+/// Colour refinement of the graph on `atoms` with `bonds`, starting from
+/// `initial` colours: per atom of the structure (length `n`), the stable
+/// colour, `u32::MAX` for atoms not in `atoms`. Automorphic atoms always share
+/// a colour.
+fn refine_colours(n: usize, atoms: &[usize], bonds: &[[usize; 2]], initial: &[u64]) -> Vec<u32> {
+    let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for &[i, j] in bonds {
+        neighbours[i].push(j);
+        neighbours[j].push(i);
+    }
+    let rank = |signatures: &[(usize, Vec<u64>)]| -> Vec<u32> {
+        let mut distinct: Vec<&Vec<u64>> = signatures.iter().map(|(_, s)| s).collect();
+        distinct.sort();
+        distinct.dedup();
+        let mut colours = vec![u32::MAX; n];
+        for (atom, signature) in signatures {
+            colours[*atom] = distinct.binary_search(&signature).unwrap_or(0) as u32;
+        }
+        colours
+    };
+    let first: Vec<(usize, Vec<u64>)> = atoms.iter().map(|&i| (i, vec![initial[i]])).collect();
+    let mut colours = rank(&first);
+    let count = |c: &[u32]| {
+        let mut v: Vec<u32> = atoms.iter().map(|&i| c[i]).collect();
+        v.sort_unstable();
+        v.dedup();
+        v.len()
+    };
+    let mut classes = count(&colours);
+    loop {
+        let signatures: Vec<(usize, Vec<u64>)> = atoms
+            .iter()
+            .map(|&i| {
+                let mut around: Vec<u64> =
+                    neighbours[i].iter().map(|&j| colours[j] as u64).collect();
+                around.sort_unstable();
+                let mut signature = vec![colours[i] as u64];
+                signature.extend(around);
+                (i, signature)
+            })
+            .collect();
+        let next = rank(&signatures);
+        let next_classes = count(&next);
+        colours = next;
+        if next_classes == classes {
+            return colours;
+        }
+        classes = next_classes;
+    }
+}
+
 impl Comparer {
     /// A comparer for structures like `reference` (ideally the relaxed start),
-    /// whose molecules are `molecule_atoms`; the other atoms are the substrate.
+    /// whose molecules are `molecule_atoms` (their bonds found with the seed
+    /// paper's 0.5 Å tolerance); the other atoms are the substrate.
     pub fn new(
         reference: &Structure,
         molecule_atoms: &[usize],
         options: DuplicateOptions,
     ) -> Result<Self, StoreError> {
-        check_positive("energy_tolerance", options.energy_tolerance)?;
-        check_positive("position_tolerance", options.position_tolerance)?;
+        let mut atoms = molecule_atoms.to_vec();
+        atoms.sort_unstable();
+        atoms.dedup();
+        let bonds = classify::bonds_among(reference, &atoms, BOND_TOLERANCE)?;
+        Self::with_bonds(reference, &atoms, &bonds, options)
+    }
+
+    /// A comparer for the search's `molecules` (their atoms and reference bonds).
+    pub fn for_molecules(
+        reference: &Structure,
+        molecules: &Molecules,
+        options: DuplicateOptions,
+    ) -> Result<Self, StoreError> {
+        Self::with_bonds(
+            reference,
+            molecules.atoms(),
+            molecules.reference_bonds(),
+            options,
+        )
+    }
+
+    /// A comparer for molecules made of `molecule_atoms` (ascending) bonded by
+    /// `bonds` (atom pairs); the other atoms are the substrate.
+    pub fn with_bonds(
+        reference: &Structure,
+        molecule_atoms: &[usize],
+        bonds: &[[usize; 2]],
+        options: DuplicateOptions,
+    ) -> Result<Self, StoreError> {
+        options.validate()?;
+        let n = reference.len();
         let lattice = Lattice::of(reference)?;
-        let substrate: Vec<usize> = (0..reference.len())
-            .filter(|i| molecule_atoms.binary_search(i).is_err())
-            .collect();
+        let in_molecule = |i: usize| molecule_atoms.binary_search(&i).is_ok();
+        let substrate: Vec<usize> = (0..n).filter(|&i| !in_molecule(i)).collect();
+        let (identity, compared, class, compared_bonds) = if molecule_atoms.is_empty() {
+            let compared: Vec<usize> = if lattice.is_some() {
+                (0..n).filter(|&i| !reference.fixed[i]).collect()
+            } else {
+                (0..n).collect()
+            };
+            let class = reference.numbers.iter().map(|&z| z as u32).collect();
+            (Identity::Atoms, compared, class, Vec::new())
+        } else {
+            let mut compared = Vec::new();
+            for molecule in classify::components(molecule_atoms, bonds) {
+                let heavy: Vec<usize> = molecule
+                    .iter()
+                    .copied()
+                    .filter(|&i| reference.numbers[i] > 1)
+                    .collect();
+                compared.extend(if heavy.len() >= 3 { heavy } else { molecule });
+            }
+            if lattice.is_none() {
+                compared.extend(substrate.iter().copied());
+            }
+            compared.sort_unstable();
+            let is_compared = |i: usize| compared.binary_search(&i).is_ok();
+            let mut kept: Vec<[usize; 2]> = bonds
+                .iter()
+                .map(|&[i, j]| [i.min(j), i.max(j)])
+                .filter(|&[i, j]| is_compared(i) && is_compared(j))
+                .collect();
+            kept.sort_unstable();
+            kept.dedup();
+            let initial: Vec<u64> = (0..n)
+                .map(|i| 2 * reference.numbers[i] as u64 + u64::from(in_molecule(i)))
+                .collect();
+            let class = refine_colours(n, &compared, &kept, &initial);
+            (Identity::Conformers, compared, class, kept)
+        };
         let mut comparer = Self {
             options,
             numbers: reference.numbers.clone(),
@@ -156,6 +378,10 @@ impl Comparer {
             lattice,
             operations: Vec::new(),
             substrate,
+            identity,
+            compared,
+            class,
+            bonds: compared_bonds,
         };
         if comparer.lattice.is_some() && !comparer.substrate.is_empty() {
             comparer.operations = comparer.substrate_symmetries(reference);
@@ -168,9 +394,27 @@ impl Comparer {
         &self.options
     }
 
+    /// Atom or conformer identity.
+    pub fn identity(&self) -> Identity {
+        self.identity
+    }
+
+    /// The atoms whose positions are compared, ascending.
+    pub fn compared_atoms(&self) -> &[usize] {
+        &self.compared
+    }
+
     /// The substrate's symmetry operations found (periodic systems; identity first).
     pub fn operations(&self) -> &[SymmetryOp] {
         &self.operations
+    }
+
+    /// The tolerance of the deviation [`Comparer::superpose`] reports (Å, or σ).
+    fn tolerance(&self) -> f64 {
+        match self.identity {
+            Identity::Atoms => self.options.position_tolerance,
+            Identity::Conformers => self.options.rmsd_tolerance,
+        }
     }
 
     /// Rotations and reflections keeping the surface normal (for two periodic
@@ -261,14 +505,20 @@ impl Comparer {
         Ok(())
     }
 
-    /// The distance fingerprint of `structure` (pairs of two fixed atoms left out: they never change).
+    /// The distance fingerprint of `structure`: distances between compared
+    /// atoms (for atom identity all pairs but those of two fixed atoms).
     pub fn fingerprint(&self, structure: &Structure) -> Result<Fingerprint, StoreError> {
         self.check_atoms(structure)?;
         let mut lists: std::collections::BTreeMap<(u8, u8), Vec<f64>> = Default::default();
         let n = structure.len();
-        for i in 0..n {
-            for j in i + 1..n {
-                if self.fixed[i] && self.fixed[j] {
+        let all: Vec<usize> = (0..n).collect();
+        let atoms = match self.identity {
+            Identity::Atoms => &all,
+            Identity::Conformers => &self.compared,
+        };
+        for (a, &i) in atoms.iter().enumerate() {
+            for &j in &atoms[a + 1..] {
+                if self.fixed[i] && self.fixed[j] && self.identity == Identity::Atoms {
                     continue;
                 }
                 let (zi, zj) = (self.numbers[i], self.numbers[j]);
@@ -292,17 +542,35 @@ impl Comparer {
 
     /// `true` when the fingerprints allow the structures to be the same minimum.
     pub fn fingerprints_match(&self, a: &Fingerprint, b: &Fingerprint) -> bool {
-        let limit = 2.0 * self.options.position_tolerance;
-        a.lists.len() == b.lists.len()
-            && a.lists.iter().zip(&b.lists).all(|((ka, la), (kb, lb))| {
-                ka == kb
-                    && la.len() == lb.len()
-                    && la.iter().zip(lb).all(|(x, y)| (x - y).abs() <= limit)
-            })
+        if a.lists.len() != b.lists.len()
+            || a.lists
+                .iter()
+                .zip(&b.lists)
+                .any(|((ka, la), (kb, lb))| ka != kb || la.len() != lb.len())
+        {
+            return false;
+        }
+        let differences = a
+            .lists
+            .iter()
+            .zip(&b.lists)
+            .flat_map(|((_, la), (_, lb))| la.iter().zip(lb).map(|(x, y)| (x - y).abs()));
+        match self.identity {
+            Identity::Atoms => {
+                let limit = 2.0 * self.options.position_tolerance;
+                differences.into_iter().all(|d| d <= limit)
+            }
+            Identity::Conformers => {
+                let m = self.compared.len() as f64;
+                let limit = 2.0 * (m - 1.0).max(0.0) * m * self.options.rmsd_tolerance.powi(2);
+                differences.map(|d| d * d).sum::<f64>() <= limit
+            }
+        }
     }
 
-    /// The largest atom displacement between `a` and `b` after the best
-    /// symmetry operation and permutation found (Å), if below the tolerance.
+    /// The deviation between `a` and `b` after the best symmetry operation and
+    /// permutation found, if within tolerance: the largest atom displacement
+    /// for atom identity, the RMSD of the compared atoms for conformers (Å).
     pub fn superpose(&self, a: &Structure, b: &Structure) -> Option<f64> {
         match &self.lattice {
             None => self.superpose_gas(a, b),
@@ -321,26 +589,30 @@ impl Comparer {
         Ok(self.superpose(a, b).is_some())
     }
 
-    /// Assign the atoms of `moved` to those of `target` element by element
-    /// (squared distance, minimum image), over `atoms`; the largest distance.
-    fn assigned_deviation(
-        &self,
-        moved: &[[f64; 3]],
-        target: &[[f64; 3]],
-        atoms: &[usize],
-        pairs: Option<&mut Vec<(usize, usize)>>,
-    ) -> f64 {
-        let tolerance = self.options.position_tolerance;
-        let mut elements: Vec<u8> = atoms.iter().map(|&i| self.numbers[i]).collect();
-        elements.sort_unstable();
-        elements.dedup();
-        let mut worst: f64 = 0.0;
-        let mut found = Vec::new();
-        for z in elements {
-            let group: Vec<usize> = atoms
+    /// Assign the compared atoms of `moved` to those of `target` class by class
+    /// (squared distance, minimum image); `None` when an atom has no partner
+    /// near enough for any assignment to be within tolerance.
+    fn assign(&self, moved: &[[f64; 3]], target: &[[f64; 3]]) -> Option<Matching> {
+        let tolerance = self.tolerance();
+        // The farthest any one atom may be from its partner.
+        let reach = match self.identity {
+            Identity::Atoms => tolerance,
+            Identity::Conformers => tolerance * (self.compared.len() as f64).sqrt(),
+        };
+        let mut classes: Vec<u32> = self.compared.iter().map(|&i| self.class[i]).collect();
+        classes.sort_unstable();
+        classes.dedup();
+        let mut matching = Matching {
+            worst: 0.0,
+            sum_sq: 0.0,
+            pairs: Vec::with_capacity(self.compared.len()),
+        };
+        for class in classes {
+            let group: Vec<usize> = self
+                .compared
                 .iter()
                 .copied()
-                .filter(|&i| self.numbers[i] == z)
+                .filter(|&i| self.class[i] == class)
                 .collect();
             let m = group.len();
             let mut cost = vec![0.0; m * m];
@@ -351,41 +623,68 @@ impl Comparer {
                     cost[r * m + c] = dot(d, d);
                     nearest = nearest.min(cost[r * m + c]);
                 }
-                // An atom with nothing of its element nearby cannot be matched.
-                if nearest.sqrt() > tolerance {
-                    return f64::INFINITY;
+                if nearest.sqrt() > reach {
+                    return None;
                 }
             }
-            let columns = assignment(&cost, m);
+            let columns = if m == 1 {
+                vec![0]
+            } else {
+                assignment(&cost, m)
+            };
             for (r, &c) in columns.iter().enumerate() {
-                worst = worst.max(cost[r * m + c].sqrt());
-                found.push((group[r], group[c]));
-            }
-            if worst > tolerance {
-                return worst;
+                let squared = cost[r * m + c];
+                matching.worst = matching.worst.max(squared.sqrt());
+                matching.sum_sq += squared;
+                matching.pairs.push((group[r], group[c]));
             }
         }
-        if let Some(pairs) = pairs {
-            *pairs = found;
+        Some(matching)
+    }
+
+    /// The deviation a matching stands for (largest distance or RMSD, Å).
+    fn deviation(&self, matching: &Matching) -> f64 {
+        match self.identity {
+            Identity::Atoms => matching.worst,
+            Identity::Conformers => (matching.sum_sq / self.compared.len().max(1) as f64).sqrt(),
         }
-        worst
+    }
+
+    /// `true` when the matching's permutation maps every compared bond onto a compared bond.
+    fn is_automorphism(&self, pairs: &[(usize, usize)]) -> bool {
+        if self.bonds.is_empty() {
+            return true;
+        }
+        let mut image = vec![usize::MAX; self.numbers.len()];
+        for &(i, j) in pairs {
+            image[i] = j;
+        }
+        self.bonds.iter().all(|&[i, j]| {
+            let (p, q) = (image[i], image[j]);
+            self.bonds.binary_search(&[p.min(q), p.max(q)]).is_ok()
+        })
+    }
+
+    /// The deviation of a matching if it is an acceptable match.
+    fn accepted(&self, matching: &Matching) -> Option<f64> {
+        let deviation = self.deviation(matching);
+        (deviation <= self.tolerance() && self.is_automorphism(&matching.pairs))
+            .then_some(deviation)
     }
 
     fn superpose_periodic(&self, lattice: &Lattice, a: &Structure, b: &Structure) -> Option<f64> {
-        let tolerance = self.options.position_tolerance;
-        let free: Vec<usize> = (0..self.numbers.len())
-            .filter(|&i| !self.fixed[i])
-            .collect();
-        if free.is_empty() {
+        let tolerance = self.tolerance();
+        if self.compared.is_empty() {
             return Some(0.0);
         }
         let translations;
         let operations: &[SymmetryOp] = if self.operations.is_empty() {
-            // No substrate: try the translations that bring a first free atom onto a like one.
-            let first = free[0];
-            translations = free
+            // No substrate: try the translations that bring a first compared atom onto a like one.
+            let first = self.compared[0];
+            translations = self
+                .compared
                 .iter()
-                .filter(|&&j| self.numbers[j] == self.numbers[first])
+                .filter(|&&j| self.class[j] == self.class[first])
                 .map(|&j| SymmetryOp {
                     rotation: IDENTITY,
                     translation: lattice.minimum_image(sub(b.positions[j], a.positions[first])),
@@ -398,11 +697,13 @@ impl Comparer {
         let mut moved = a.positions.clone();
         let mut best: Option<f64> = None;
         for op in operations {
-            for &i in &free {
+            for &i in &self.compared {
                 moved[i] = op.apply(a.positions[i]);
             }
-            let deviation = self.assigned_deviation(&moved, &b.positions, &free, None);
-            if deviation <= tolerance {
+            if let Some(deviation) = self
+                .assign(&moved, &b.positions)
+                .and_then(|m| self.accepted(&m))
+            {
                 best = Some(best.map_or(deviation, |d: f64| d.min(deviation)));
                 if deviation <= 0.25 * tolerance {
                     break;
@@ -412,85 +713,113 @@ impl Comparer {
         best
     }
 
+    /// Refine a starting rotation of centred `xa` onto centred `xb` by
+    /// alternating assignment and superposition; the best accepted deviation.
+    fn refine(&self, xa: &[[f64; 3]], xb: &[[f64; 3]], start: [[f64; 3]; 3]) -> Option<f64> {
+        let tolerance = self.tolerance();
+        let mut rotation = start;
+        let mut moved = xa.to_vec();
+        let mut best: Option<f64> = None;
+        let mut previous: Option<Vec<(usize, usize)>> = None;
+        for _ in 0..4 {
+            for &i in &self.compared {
+                moved[i] = apply(&rotation, xa[i]);
+            }
+            let matching = self.assign(&moved, xb)?;
+            let deviation = self.deviation(&matching);
+            if let Some(d) = self.accepted(&matching) {
+                best = Some(best.map_or(d, |b: f64| b.min(d)));
+            }
+            if deviation > 3.0 * tolerance || previous.as_ref() == Some(&matching.pairs) {
+                break;
+            }
+            let x: Vec<[f64; 3]> = matching.pairs.iter().map(|&(i, _)| xa[i]).collect();
+            let y: Vec<[f64; 3]> = matching.pairs.iter().map(|&(_, j)| xb[j]).collect();
+            rotation = best_rotation(&x, &y);
+            previous = Some(matching.pairs);
+        }
+        best
+    }
+
     fn superpose_gas(&self, a: &Structure, b: &Structure) -> Option<f64> {
-        let tolerance = self.options.position_tolerance;
-        let n = self.numbers.len();
+        let tolerance = self.tolerance();
+        let atoms = &self.compared;
+        let n = atoms.len();
         if n <= 1 {
             return Some(0.0);
         }
-        let centre = |s: &Structure| {
+        let centred = |s: &Structure, sign: f64| -> Vec<[f64; 3]> {
             let mut c = [0.0; 3];
-            for p in &s.positions {
+            for &i in atoms {
                 for k in 0..3 {
-                    c[k] += p[k] / n as f64;
+                    c[k] += s.positions[i][k] / n as f64;
                 }
             }
-            c
+            s.positions
+                .iter()
+                .map(|&p| sub(p, c).map(|x| sign * x))
+                .collect()
         };
-        let centred = |s: &Structure| -> Vec<[f64; 3]> {
-            let c = centre(s);
-            s.positions.iter().map(|&p| sub(p, c)).collect()
-        };
-        let xb = centred(b);
-        let all: Vec<usize> = (0..n).collect();
+        let xb = centred(b, 1.0);
         let mut best: Option<f64> = None;
+        let mut keep = |found: Option<f64>| -> bool {
+            if let Some(d) = found {
+                best = Some(best.map_or(d, |b: f64| b.min(d)));
+            }
+            best.is_some_and(|d| d <= 0.25 * tolerance)
+        };
         let mirrors: &[f64] = if self.options.mirror_images {
             &[1.0, -1.0]
         } else {
             &[1.0]
         };
+        // How far one atom's distances may differ between two structures of one minimum.
+        let slack = match self.identity {
+            Identity::Atoms => 2.0 * tolerance,
+            Identity::Conformers => 2.0 * tolerance * (n as f64).sqrt(),
+        };
         for &sign in mirrors {
-            let xa: Vec<[f64; 3]> = centred(a)
-                .into_iter()
-                .map(|p| p.map(|x| sign * x))
-                .collect();
+            let xa = centred(a, sign);
+            if self.identity == Identity::Conformers {
+                // The atoms' own order: atoms keep their indices during a search.
+                let x: Vec<[f64; 3]> = atoms.iter().map(|&i| xa[i]).collect();
+                let y: Vec<[f64; 3]> = atoms.iter().map(|&i| xb[i]).collect();
+                if keep(self.refine(&xa, &xb, best_rotation(&x, &y))) {
+                    return best;
+                }
+            }
             // Anchors in a: the atom farthest from the centre, then the atom
             // farthest from the line through the centre and that atom.
             let radius = |p: [f64; 3]| norm(p);
-            let first = (0..n)
+            let first = atoms
+                .iter()
+                .copied()
                 .max_by(|&i, &j| radius(xa[i]).total_cmp(&radius(xa[j])))
-                .unwrap_or(0);
+                .unwrap_or(atoms[0]);
             let axis = xa[first].map(|x| x / radius(xa[first]).max(1e-12));
             let off_axis = |p: [f64; 3]| norm(geometry::cross(p, axis));
-            let second = (0..n)
+            let second = atoms
+                .iter()
+                .copied()
                 .filter(|&i| i != first)
                 .max_by(|&i, &j| off_axis(xa[i]).total_cmp(&off_axis(xa[j])))
                 .unwrap_or(first);
-            let slack = 2.0 * tolerance;
             let close = |x: f64, y: f64| (x - y).abs() <= slack;
-            for f in 0..n {
-                if self.numbers[f] != self.numbers[first]
-                    || !close(radius(xb[f]), radius(xa[first]))
-                {
+            for &f in atoms {
+                if self.class[f] != self.class[first] || !close(radius(xb[f]), radius(xa[first])) {
                     continue;
                 }
-                for s in 0..n {
+                for &s in atoms {
                     if s == f
-                        || self.numbers[s] != self.numbers[second]
+                        || self.class[s] != self.class[second]
                         || !close(radius(xb[s]), radius(xa[second]))
                         || !close(norm(sub(xb[s], xb[f])), norm(sub(xa[second], xa[first])))
                     {
                         continue;
                     }
                     let rotation = best_rotation(&[xa[first], xa[second]], &[xb[f], xb[s]]);
-                    let mut moved: Vec<[f64; 3]> =
-                        xa.iter().map(|&p| apply(&rotation, p)).collect();
-                    let mut pairs = Vec::new();
-                    let mut deviation =
-                        self.assigned_deviation(&moved, &xb, &all, Some(&mut pairs));
-                    if deviation.is_finite() && deviation <= 3.0 * tolerance {
-                        // Refine: superpose on the whole assignment, then re-assign.
-                        let x: Vec<[f64; 3]> = pairs.iter().map(|&(i, _)| xa[i]).collect();
-                        let y: Vec<[f64; 3]> = pairs.iter().map(|&(_, j)| xb[j]).collect();
-                        let refined = best_rotation(&x, &y);
-                        moved = xa.iter().map(|&p| apply(&refined, p)).collect();
-                        deviation = deviation.min(self.assigned_deviation(&moved, &xb, &all, None));
-                    }
-                    if deviation <= tolerance {
-                        best = Some(best.map_or(deviation, |d: f64| d.min(deviation)));
-                        if deviation <= 0.25 * tolerance {
-                            return best;
-                        }
+                    if keep(self.refine(&xa, &xb, rotation)) {
+                        return best;
                     }
                 }
             }
@@ -650,6 +979,7 @@ impl MinimaStore {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::classify::Molecules;
     use atoms::Cell;
     use rand::rngs::Xoshiro256PlusPlus;
     use rand::{RngExt, SeedableRng};
@@ -863,5 +1193,319 @@ pub(crate) mod tests {
         let restored = MinimaStore::restore(store.comparer().clone(), store.minima().to_vec())?;
         assert_eq!(restored.find(&a_again, -2.0)?, Some(0));
         Ok(())
+    }
+
+    fn retinoic_acid() -> Structure {
+        let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/data/retinoic_acid.extxyz");
+        match atoms::io::read_first(&path) {
+            Ok(s) => s,
+            Err(e) => panic!("reading {}: {e}", path.display()),
+        }
+    }
+
+    /// Rotate `atoms` of `s` by `angle` rad about the axis through atoms `from` → `to`.
+    fn rotate_about_bond(s: &mut Structure, from: usize, to: usize, atoms: &[usize], angle: f64) {
+        let axis = sub(s.positions[to], s.positions[from]);
+        let r = rotation_about(axis.map(|x| x / norm(axis)), angle);
+        let origin = s.positions[to];
+        for &i in atoms {
+            let p = apply(&r, sub(s.positions[i], origin));
+            s.positions[i] = [p[0] + origin[0], p[1] + origin[1], p[2] + origin[2]];
+        }
+    }
+
+    fn neighbours(bonds: &[[usize; 2]], atom: usize) -> Vec<usize> {
+        bonds
+            .iter()
+            .filter_map(|&[i, j]| {
+                if i == atom {
+                    Some(j)
+                } else if j == atom {
+                    Some(i)
+                } else {
+                    None
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn conformer_with_rotated_methyls_and_swapped_carboxyl_oxygens_is_one_minimum()
+    -> Result<(), StoreError> {
+        let a = retinoic_acid();
+        let all: Vec<usize> = (0..a.len()).collect();
+        let comparer = Comparer::new(&a, &all, DuplicateOptions::default())?;
+        assert_eq!(comparer.identity(), Identity::Conformers);
+        let heavy = a.numbers.iter().filter(|&&z| z > 1).count();
+        assert_eq!(comparer.compared_atoms().len(), heavy);
+        let bonds = classify::bonds_among(&a, &all, 0.5)?;
+        let hydrogens = |atom: usize| -> Vec<usize> {
+            neighbours(&bonds, atom)
+                .into_iter()
+                .filter(|&j| a.numbers[j] == 1)
+                .collect()
+        };
+        let heavy_neighbour = |atom: usize| -> Option<usize> {
+            neighbours(&bonds, atom)
+                .into_iter()
+                .find(|&j| a.numbers[j] > 1)
+        };
+        // Every methyl's hydrogens turned by 120° about its C–C bond.
+        let methyls: Vec<usize> = (0..a.len())
+            .filter(|&i| a.numbers[i] == 6 && hydrogens(i).len() == 3)
+            .collect();
+        assert_eq!(methyls.len(), 5, "retinoic acid has five methyl groups");
+        let mut b = a.clone();
+        for &c in &methyls {
+            let Some(x) = heavy_neighbour(c) else {
+                panic!("methyl {c} without a carbon neighbour");
+            };
+            rotate_about_bond(
+                &mut b,
+                x,
+                c,
+                &hydrogens(c),
+                2.0 * std::f64::consts::PI / 3.0,
+            );
+        }
+        assert!(comparer.same(&a, -1.0, &b, -1.0)?);
+        // The same, moved rigidly.
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let r = random_rotation(&mut rng);
+        let mut moved = b.clone();
+        for p in &mut moved.positions {
+            let q = apply(&r, *p);
+            *p = [q[0] + 4.0, q[1] - 2.0, q[2] + 1.0];
+        }
+        assert!(comparer.same(&a, -1.0, &moved, -1.0)?);
+        // The carboxyl group: its two oxygens swapped (labels exchanged) …
+        let oxygens: Vec<usize> = (0..a.len()).filter(|&i| a.numbers[i] == 8).collect();
+        assert_eq!(oxygens.len(), 2);
+        let mut swapped = moved.clone();
+        swapped.positions.swap(oxygens[0], oxygens[1]);
+        assert!(comparer.same(&a, -1.0, &swapped, -1.0)?);
+        // … and the whole COOH turned by 180° about its C–C bond (the oxygens
+        // trade places, the hydroxyl hydrogen goes to the other side): one conformer
+        // by its heavy atoms, which atom identity (every atom within 0.1 Å) misses.
+        let Some(carboxyl) = (0..a.len()).find(|&i| {
+            let around = neighbours(&bonds, i);
+            a.numbers[i] == 6 && oxygens.iter().all(|o| around.contains(o))
+        }) else {
+            panic!("no carboxyl carbon");
+        };
+        let Some(chain) = neighbours(&bonds, carboxyl)
+            .into_iter()
+            .find(|&j| a.numbers[j] == 6)
+        else {
+            panic!("no chain carbon");
+        };
+        let mut group = oxygens.clone();
+        for &o in &oxygens {
+            group.extend(hydrogens(o));
+        }
+        let mut flipped = a.clone();
+        rotate_about_bond(&mut flipped, chain, carboxyl, &group, std::f64::consts::PI);
+        assert!(comparer.same(&a, -1.0, &flipped, -1.0)?);
+        let atom_identity = Comparer::new(&a, &[], DuplicateOptions::default())?;
+        assert_eq!(atom_identity.identity(), Identity::Atoms);
+        assert!(!atom_identity.same(&a, -1.0, &flipped, -1.0)?);
+        // A real conformer change: the chain beyond the carboxyl's neighbour
+        // turned by 90° about a chain single bond is another minimum.
+        let Some(beyond) = neighbours(&bonds, chain)
+            .into_iter()
+            .find(|&j| j != carboxyl && a.numbers[j] == 6 && hydrogens(j).is_empty())
+        else {
+            panic!("no chain carbon beyond");
+        };
+        let mut turned = a.clone();
+        let tail: Vec<usize> = classify::components(
+            &all,
+            &bonds
+                .iter()
+                .copied()
+                .filter(|&[i, j]| !(i.min(j) == chain.min(beyond) && i.max(j) == chain.max(beyond)))
+                .collect::<Vec<_>>(),
+        )
+        .into_iter()
+        .find(|g| g.contains(&chain))
+        .unwrap_or_default();
+        rotate_about_bond(
+            &mut turned,
+            beyond,
+            chain,
+            &tail,
+            std::f64::consts::FRAC_PI_2,
+        );
+        assert!(!comparer.same(&a, -1.0, &turned, -1.0)?);
+        // A different energy is a different minimum.
+        assert!(!comparer.same(&a, -1.0, &b, -1.01)?);
+        // Mirror images: one conformer by default, two when asked.
+        let mut mirror = a.clone();
+        for p in &mut mirror.positions {
+            p[2] = -p[2];
+        }
+        let chiral = Comparer::new(
+            &a,
+            &all,
+            DuplicateOptions {
+                mirror_images: false,
+                ..DuplicateOptions::default()
+            },
+        )?;
+        assert!(comparer.same(&a, -1.0, &mirror, -1.0)?);
+        // Retinoic acid is nearly planar in its chain but its ring is not: the
+        // mirror image is no rigid copy.
+        assert!(!chiral.same(&a, -1.0, &mirror, -1.0)?);
+        Ok(())
+    }
+
+    #[test]
+    fn methane_on_a_hollow_turned_by_a_surface_symmetry_is_one_minimum() -> Result<(), StoreError> {
+        let top = methane_on_silver();
+        let comparer = Comparer::new(&top, &molecule_atoms(&top), DuplicateOptions::default())?;
+        assert_eq!(comparer.identity(), Identity::Conformers);
+        // CH4 has one heavy atom: all five of its atoms are compared, the silver none.
+        assert_eq!(comparer.compared_atoms(), &[16, 17, 18, 19, 20]);
+        let nn = 2.892_066_735_052_98;
+        let (a1, a2) = ([nn, 0.0, 0.0], [nn / 2.0, nn * 0.75f64.sqrt(), 0.0]);
+        let hollow = [(a1[0] + a2[0]) / 3.0, (a1[1] + a2[1]) / 3.0, 0.0];
+        // CH4 on the hollow, its three lower hydrogens turned by 10° off the
+        // top-site orientation so that no extra symmetry helps.
+        let tilt = rotation_about([0.0, 0.0, 1.0], 10f64.to_radians());
+        let s = move_molecule(&top, &|p| {
+            let q = apply(&tilt, p);
+            [q[0] + hollow[0], q[1] + hollow[1], q[2]]
+        });
+        // About the hollow's normal: rotation by 120°, and the mirror plane through
+        // the hollow and a top site: both symmetries of the surface.
+        let about_hollow = |m: [[f64; 3]; 3]| {
+            move_molecule(&s, &|p| {
+                let q = apply(&m, sub(p, hollow));
+                [q[0] + hollow[0], q[1] + hollow[1], q[2]]
+            })
+        };
+        let z = [0.0, 0.0, 1.0];
+        let r120 = rotation_about(z, 2.0 * std::f64::consts::PI / 3.0);
+        let rotated = about_hollow(r120);
+        assert!(comparer.same(&s, -1.0, &rotated, -1.0)?);
+        // The mirror x → −x … composed with the plane through a top site and the hollow
+        // (direction 30° from a1): reflection across the line at 30°.
+        let (c, sn) = (60f64.to_radians().cos(), 60f64.to_radians().sin());
+        let mirror = [[c, sn, 0.0], [sn, -c, 0.0], [0.0, 0.0, 1.0]];
+        let reflected = about_hollow(mirror);
+        assert!(comparer.same(&s, -1.0, &reflected, -1.0)?);
+        // Hydrogens relabelled and the molecule in the next primitive cell's hollow:
+        // still the same.
+        let mut shifted = move_molecule(&rotated, &|p| [p[0] + a1[0], p[1] + a1[1], p[2]]);
+        shifted.positions.swap(18, 20);
+        assert!(comparer.same(&s, -1.0, &shifted, -1.0)?);
+        // The substrate's own relaxation does not make a minimum different.
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let mut relaxed_slab = rotated.clone();
+        for i in 0..16 {
+            if !relaxed_slab.fixed[i] {
+                for k in 0..3 {
+                    relaxed_slab.positions[i][k] += rng.random_range(-0.08..0.08);
+                }
+            }
+        }
+        assert!(comparer.same(&s, -1.0, &relaxed_slab, -1.0)?);
+        // Turned by 60° about the hollow (not a symmetry of the hollow, C3v): different.
+        let r60 = rotation_about(z, std::f64::consts::PI / 3.0);
+        assert!(!comparer.same(&s, -1.0, &about_hollow(r60), -1.0)?);
+        // Turned by a few degrees only: within 0.125 Å RMSD, the same.
+        let r3 = rotation_about(z, 3f64.to_radians());
+        assert!(comparer.same(&s, -1.0, &about_hollow(r3), -1.0)?);
+        // On the other hollow: different.
+        let other = move_molecule(&s, &|p| [p[0] + hollow[0], p[1] + hollow[1], p[2]]);
+        assert!(!comparer.same(&s, -1.0, &other, -1.0)?);
+        Ok(())
+    }
+
+    #[test]
+    fn two_relaxations_of_one_basin_from_either_side_are_one_minimum()
+    -> Result<(), Box<dyn std::error::Error>> {
+        let start = retinoic_acid();
+        let potential = potentials::valence::Valence::new(&start)?;
+        let options = crate::relax::RelaxOptions::default();
+        assert_eq!(options.fmax, 0.025);
+        // The valence model's own minimum, then two copies displaced along ±v.
+        let centre = crate::relax::relax(&potential, &start, &options)?;
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+        let v: Vec<[f64; 3]> = (0..start.len())
+            .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+            .collect();
+        let side = |sign: f64| {
+            let mut s = centre.structure.clone();
+            for (p, d) in s.positions.iter_mut().zip(&v) {
+                for k in 0..3 {
+                    p[k] += sign * 0.15 * d[k];
+                }
+            }
+            s
+        };
+        let molecules = Molecules::detect(&start, 0.5)?;
+        let record_both =
+            |polish_fmax: f64| -> Result<(Visit, Visit, f64), Box<dyn std::error::Error>> {
+                let duplicates = DuplicateOptions {
+                    polish_fmax,
+                    ..DuplicateOptions::default()
+                };
+                let one =
+                    crate::basin::relax_polished(&potential, &side(1.0), &options, polish_fmax)?;
+                let two =
+                    crate::basin::relax_polished(&potential, &side(-1.0), &options, polish_fmax)?;
+                assert!(one.converged && two.converged);
+                let comparer = Comparer::for_molecules(&one.structure, &molecules, duplicates)?;
+                let mut store = MinimaStore::new(comparer);
+                let c1 = molecules.classify(&one.structure)?;
+                let c2 = molecules.classify(&two.structure)?;
+                assert!(c1.intact && c2.intact);
+                let first = store.record(&one.structure, one.energy, &c1, 1, 0)?;
+                let second = store.record(&two.structure, two.energy, &c2, 2, 0)?;
+                Ok((first, second, (one.energy - two.energy).abs()))
+            };
+        // Polished (the default 1e-3 eV/Å): one minimum, visited twice.
+        let (first, second, gap) = record_both(DEFAULT_POLISH_FMAX)?;
+        assert_eq!(first, Visit { id: 0, new: true });
+        assert_eq!(
+            second,
+            Visit { id: 0, new: false },
+            "energies {gap:e} eV apart"
+        );
+        // Unpolished, the energies of the two stops differ by more than the
+        // 1 meV tolerance: two "minima" — why the polish exists.
+        let (_, unpolished, gap) = record_both(options.fmax)?;
+        assert!(gap > DEFAULT_ENERGY_TOLERANCE, "{gap:e}");
+        assert!(unpolished.new);
+        Ok(())
+    }
+
+    #[test]
+    fn bad_tolerances_are_errors_naming_the_key() {
+        let s = methane_on_silver();
+        let bad = DuplicateOptions {
+            rmsd_tolerance: 0.0,
+            ..DuplicateOptions::default()
+        };
+        assert_eq!(
+            Comparer::new(&s, &molecule_atoms(&s), bad).err(),
+            Some(StoreError::Tolerance {
+                key: "rmsd_tolerance",
+                value: 0.0
+            })
+        );
+        let bad = DuplicateOptions {
+            polish_fmax: f64::NAN,
+            ..DuplicateOptions::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(StoreError::Tolerance {
+                key: "polish_fmax",
+                ..
+            })
+        ));
     }
 }
