@@ -19,6 +19,9 @@ pub struct Args {
     /// The energy model.
     #[command(flatten)]
     pub potential: PotentialArgs,
+    /// Build the energy model from this structure instead of FILE (e.g. a search's start: the valence model takes its bonds, reference lengths and angles from it).
+    #[arg(long, value_name = "STRUCTURE")]
+    pub reference: Option<PathBuf>,
     /// Converged when the largest force on a free atom is below this (eV/Å) [default: 0.025, or the config's [relax] table].
     #[arg(long, value_name = "EV_PER_Å", allow_negative_numbers = true)]
     pub fmax: Option<f64>,
@@ -96,9 +99,22 @@ fn read_relax_table(path: &Path) -> Result<Option<RelaxOptions>> {
 pub fn run(args: Args) -> Result<()> {
     let start = atoms::io::read_first(&args.file)?;
     let options = options(&args)?;
+    let reference = match &args.reference {
+        Some(path) => atoms::io::read_first(path)?,
+        None => start.clone(),
+    };
+    if reference.numbers != start.numbers {
+        anyhow::bail!(
+            "{}: --reference {} has other atoms than the structure",
+            args.file.display(),
+            args.reference
+                .as_deref()
+                .map_or_else(String::new, |p| p.display().to_string())
+        );
+    }
     let potential = args
         .potential
-        .build(&start)
+        .build(&reference)
         .with_context(|| format!("{}: choosing the energy model", args.file.display()))?;
     let mut frames: Vec<Structure> = Vec::new();
     let mut first_energy = f64::NAN;

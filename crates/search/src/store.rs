@@ -37,10 +37,13 @@
 //!   boundaries the substrate symmetries below.
 //!
 //! The substrate symmetries (periodic systems with atoms outside the
-//! molecules, e.g. a slab) are found once from the reference: rotations about
-//! the surface normal and mirror planes containing it that map the lattice
-//! and the substrate onto themselves, combined with the translations that do
-//! so (for a (2×2) fcc(111) slab: C3v times four primitive translations).
+//! molecules, e.g. a slab) are found once from the reference (the relaxed
+//! start): rotations about the surface normal and mirror planes containing it
+//! that map the lattice and the substrate onto themselves, every atom within
+//! `symmetry_tolerance` (default 0.3 Å, so that the surface's relaxation under
+//! the start's adsorbate does not hide them), combined with the translations
+//! that do so (for a (2×2) fcc(111) slab: C3v times four primitive
+//! translations).
 //!
 //! The start (minimum 0) is stored like any other minimum, so a relaxation
 //! that ends in the start's basin is a revisit of the start by this same
@@ -81,6 +84,8 @@ pub const DEFAULT_POSITION_TOLERANCE: f64 = 0.1;
 pub const DEFAULT_RMSD_TOLERANCE: f64 = 0.125;
 /// Default `polish_fmax` (eV/Å, or ε/σ).
 pub const DEFAULT_POLISH_FMAX: f64 = 1e-3;
+/// Default `symmetry_tolerance` (Å, or σ).
+pub const DEFAULT_SYMMETRY_TOLERANCE: f64 = 0.3;
 
 /// Bond tolerance used by [`Comparer::new`] to find the molecular graph (Å; the seed paper's 0.5).
 const BOND_TOLERANCE: f64 = 0.5;
@@ -102,6 +107,11 @@ pub struct DuplicateOptions {
     /// Every relaxed structure is relaxed on to this largest force before it is
     /// compared and stored (eV/Å, or ε/σ); a value ≥ the `[relax]` fmax polishes nothing.
     pub polish_fmax: f64,
+    /// A substrate symmetry must map every substrate atom of the reference within
+    /// this of a like atom (Å, or σ): loose enough that the surface's relaxation
+    /// under the adsorbate does not hide its symmetry, tight enough to tell
+    /// stacking sites apart (≥ 1.5 Å on close-packed metal surfaces).
+    pub symmetry_tolerance: f64,
 }
 
 impl Default for DuplicateOptions {
@@ -112,6 +122,7 @@ impl Default for DuplicateOptions {
             rmsd_tolerance: DEFAULT_RMSD_TOLERANCE,
             mirror_images: true,
             polish_fmax: DEFAULT_POLISH_FMAX,
+            symmetry_tolerance: DEFAULT_SYMMETRY_TOLERANCE,
         }
     }
 }
@@ -122,7 +133,8 @@ impl DuplicateOptions {
         check_positive("energy_tolerance", self.energy_tolerance)?;
         check_positive("position_tolerance", self.position_tolerance)?;
         check_positive("rmsd_tolerance", self.rmsd_tolerance)?;
-        check_positive("polish_fmax", self.polish_fmax)
+        check_positive("polish_fmax", self.polish_fmax)?;
+        check_positive("symmetry_tolerance", self.symmetry_tolerance)
     }
 }
 
@@ -424,7 +436,7 @@ impl Comparer {
         let Some(lattice) = &self.lattice else {
             return Vec::new();
         };
-        let tolerance = self.options.position_tolerance;
+        let tolerance = self.options.symmetry_tolerance;
         let vectors = lattice.periodic_vectors();
         let mut rotations = vec![IDENTITY];
         if vectors.len() == 2 {
@@ -1118,6 +1130,27 @@ pub(crate) mod tests {
         let comparer = Comparer::new(&s, &molecule_atoms(&s), DuplicateOptions::default())?;
         // (2×2) cell: 4 primitive translations × 6 operations of C3v (p3m1).
         assert_eq!(comparer.operations().len(), 24);
+        Ok(())
+    }
+
+    #[test]
+    fn a_surface_relaxed_under_the_adsorbate_keeps_its_symmetries() -> Result<(), StoreError> {
+        // As the relaxed start of examples/ch4_ag111_cdic.toml: the top-layer
+        // atom under CH4 0.17 Å down, the other top-layer atoms 0.05 Å.
+        let mut s = methane_on_silver();
+        s.positions[12][2] -= 0.17;
+        for i in 13..16 {
+            s.positions[i][2] -= 0.05;
+        }
+        let comparer = Comparer::new(&s, &molecule_atoms(&s), DuplicateOptions::default())?;
+        assert_eq!(comparer.operations().len(), 24);
+        // With the tolerance of atom positions, only the site's own C3v is left.
+        let strict = DuplicateOptions {
+            symmetry_tolerance: 0.1,
+            ..DuplicateOptions::default()
+        };
+        let comparer = Comparer::new(&s, &molecule_atoms(&s), strict)?;
+        assert_eq!(comparer.operations().len(), 6);
         Ok(())
     }
 
