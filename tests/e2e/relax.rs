@@ -292,3 +292,74 @@ fn the_config_relax_table_chooses_the_optimizer() {
     let _ = std::fs::remove_file(&start);
     let _ = std::fs::remove_file(&config);
 }
+
+#[test]
+fn reference_builds_the_model_from_another_structure() {
+    // The valence model takes its reference lengths and angles from the
+    // structure it is built from: a search builds it from its start, so a
+    // stored minimum is re-relaxed with `--reference START`.
+    let start_path = data("retinoic_acid.extxyz");
+    let start = start_path.to_string_lossy().into_owned();
+    let mut moved = read(&start_path);
+    let mut rng = StdRng::seed_from_u64(7);
+    let normal = Normal::new(0.0, 0.05).unwrap_or_else(|e| panic!("{e}"));
+    for p in &mut moved.positions {
+        for x in p.iter_mut() {
+            *x += normal.sample(&mut rng);
+        }
+    }
+    let file = temporary("rea-moved.extxyz");
+    write(&file, &moved);
+    let file_text = file.to_string_lossy().into_owned();
+    let relaxed = |extra: &[&str]| -> f64 {
+        let mut args = vec![
+            "relax",
+            &file_text,
+            "--potential",
+            "valence",
+            "--fmax",
+            "1e-3",
+        ];
+        args.extend_from_slice(extra);
+        args.push("--json");
+        let report = json(&args);
+        assert_eq!(report["converged"], true, "{report}");
+        report["energy"].as_f64().unwrap_or(f64::NAN)
+    };
+    let with_start = relaxed(&["--reference", &start]);
+    let own = relaxed(&[]);
+    let of_start = json(&[
+        "relax",
+        &start,
+        "--potential",
+        "valence",
+        "--fmax",
+        "1e-3",
+        "--json",
+    ])["energy"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    // The displaced copy relaxes back into the start's minimum of the start's model …
+    assert!(
+        (with_start - of_start).abs() < 1e-3,
+        "{with_start} vs {of_start}"
+    );
+    // … and into another model's minimum without --reference.
+    assert!((own - with_start).abs() > 1e-2, "{own} vs {with_start}");
+    // A reference with other atoms is an error naming the option.
+    let output = curvhop(&[
+        "relax",
+        &file_text,
+        "--potential",
+        "valence",
+        "--reference",
+        &data("methane.extxyz").to_string_lossy(),
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("--reference"),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let _ = std::fs::remove_file(&file);
+}

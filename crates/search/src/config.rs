@@ -460,6 +460,8 @@ mod tests {
         assert!((config.search.kt() - 300.0 * BOLTZMANN_EV_PER_K).abs() < 1e-15);
         assert_eq!(config.relax.fmax, 0.025);
         assert_eq!(config.moves.coords, crate::moves::MoveCoordinates::Dic);
+        assert_eq!(config.duplicates, DuplicateOptions::default());
+        assert_eq!(config.duplicates.polish_fmax, 1e-3);
         assert_eq!(
             config.structure_path(Path::new("dir/run.toml")),
             PathBuf::from("dir/lj13.xyz")
@@ -521,6 +523,13 @@ mod tests {
             e.starts_with("run.toml:2: [moves]:") && e.contains("fraction"),
             "{e}"
         );
+        let e = error("structure = \"a.xyz\"\n[duplicates]\n\nrmsd_tolerance = 0\n");
+        assert_eq!(
+            e,
+            "run.toml:4: `duplicates.rmsd_tolerance` = 0: expected a finite number > 0"
+        );
+        let e = error("structure = \"a.xyz\"\n[duplicates]\npolish = 0.01\n");
+        assert!(e.contains("did you mean `polish_fmax`?"), "{e}");
         let e = error("structure = \"a.xyz\"\n[relax]\nfmax = -1\n");
         assert!(e.starts_with("run.toml:3: `relax.fmax`"), "{e}");
     }
