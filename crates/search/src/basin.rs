@@ -26,9 +26,9 @@ use serde::{Deserialize, Serialize};
 use crate::classify::{Classification, ClassifyError, Molecules};
 use crate::moves::TrialMove;
 use crate::observe::{Observer, ObserverError};
-use crate::relax::{RelaxError, RelaxOptions, Relaxed, relax};
+use crate::relax::{RelaxError, RelaxOptions};
 use crate::rng::step_rng;
-use crate::store::{Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError};
+use crate::store::{Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError, relax_polished};
 
 /// Why a search cannot go on.
 #[derive(Debug, thiserror::Error)]
@@ -244,44 +244,6 @@ struct Shared<'a> {
     molecules: &'a Molecules,
     settings: &'a BasinSettings,
     polish_fmax: f64,
-}
-
-/// Relax `structure`, then, when converged and `polish_fmax` is below the
-/// relaxation's fmax, relax on to `polish_fmax` (the store's polish; its steps
-/// and evaluations are added). A polish that stops at `max_steps` keeps its
-/// last structure when that still meets the relaxation's fmax.
-pub fn relax_polished(
-    potential: &dyn Potential,
-    structure: &Structure,
-    options: &RelaxOptions,
-    polish_fmax: f64,
-) -> Result<Relaxed, RelaxError> {
-    let relaxed = relax(potential, structure, options)?;
-    if !relaxed.converged || polish_fmax >= options.fmax {
-        return Ok(relaxed);
-    }
-    let polish = RelaxOptions {
-        fmax: polish_fmax,
-        ..options.clone()
-    };
-    let polished = relax(potential, &relaxed.structure, &polish)?;
-    let (steps, evaluations) = (
-        relaxed.steps + polished.steps,
-        relaxed.evaluations + polished.evaluations,
-    );
-    let best = if polished.fmax <= options.fmax {
-        Relaxed {
-            converged: true,
-            ..polished
-        }
-    } else {
-        relaxed
-    };
-    Ok(Relaxed {
-        steps,
-        evaluations,
-        ..best
-    })
 }
 
 impl Shared<'_> {

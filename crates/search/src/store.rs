@@ -6,8 +6,8 @@
 //! `polish_fmax` (default 1e-3 eV/Å) before it is compared or stored, so two
 //! relaxations into one basin that stopped at the search's `fmax` (0.025 eV/Å,
 //! the seed paper's) on different sides of a flat minimum end up next to each
-//! other (see `basin`; the polish steps count as relaxation steps and energy
-//! evaluations). Two polished structures are then the same minimum when their
+//! other ([`relax_polished`], called by the search for every relaxation; the
+//! polish steps count as relaxation steps and energy evaluations). Two polished structures are then the same minimum when their
 //! energies agree within `energy_tolerance` (default 1e-3 eV) and their
 //! geometries match under the problem's symmetry. What "match" means depends
 //! on whether the system has molecules ([`Identity`]):
@@ -73,8 +73,11 @@
 use atoms::{CellError, Structure};
 use serde::{Deserialize, Serialize};
 
+use potentials::Potential;
+
 use crate::classify::{self, Classification, ClassifyError, Molecules};
 use crate::geometry::{self, IDENTITY, Lattice, apply, assignment, best_rotation, dot, norm, sub};
+use crate::relax::{RelaxError, RelaxOptions, Relaxed, relax};
 
 /// Default `energy_tolerance` (eV, or ε).
 pub const DEFAULT_ENERGY_TOLERANCE: f64 = 1e-3;
@@ -334,7 +337,7 @@ impl Comparer {
         )
     }
 
-    /// A comparer for molecules made of `molecule_atoms` (ascending) bonded by
+    /// A comparer for molecules made of `molecule_atoms` bonded by
     /// `bonds` (atom pairs); the other atoms are the substrate.
     pub fn with_bonds(
         reference: &Structure,
@@ -343,6 +346,10 @@ impl Comparer {
         options: DuplicateOptions,
     ) -> Result<Self, StoreError> {
         options.validate()?;
+        let mut sorted = molecule_atoms.to_vec();
+        sorted.sort_unstable();
+        sorted.dedup();
+        let molecule_atoms = &sorted[..];
         let n = reference.len();
         let lattice = Lattice::of(reference)?;
         let in_molecule = |i: usize| molecule_atoms.binary_search(&i).is_ok();
@@ -838,6 +845,44 @@ impl Comparer {
         }
         best
     }
+}
+
+/// Relax `structure`, then, when converged and `polish_fmax` is below the
+/// relaxation's fmax, relax on to `polish_fmax` (the polish of every minimum before it is compared;
+/// its steps and evaluations are added). A polish that stops at `max_steps` keeps its
+/// last structure when that still meets the relaxation's fmax.
+pub fn relax_polished(
+    potential: &dyn Potential,
+    structure: &Structure,
+    options: &RelaxOptions,
+    polish_fmax: f64,
+) -> Result<Relaxed, RelaxError> {
+    let relaxed = relax(potential, structure, options)?;
+    if !relaxed.converged || polish_fmax >= options.fmax {
+        return Ok(relaxed);
+    }
+    let polish = RelaxOptions {
+        fmax: polish_fmax,
+        ..options.clone()
+    };
+    let polished = relax(potential, &relaxed.structure, &polish)?;
+    let (steps, evaluations) = (
+        relaxed.steps + polished.steps,
+        relaxed.evaluations + polished.evaluations,
+    );
+    let best = if polished.fmax <= options.fmax {
+        Relaxed {
+            converged: true,
+            ..polished
+        }
+    } else {
+        relaxed
+    };
+    Ok(Relaxed {
+        steps,
+        evaluations,
+        ..best
+    })
 }
 
 /// One unique minimum and its history.
@@ -1485,10 +1530,8 @@ pub(crate) mod tests {
                     polish_fmax,
                     ..DuplicateOptions::default()
                 };
-                let one =
-                    crate::basin::relax_polished(&potential, &side(1.0), &options, polish_fmax)?;
-                let two =
-                    crate::basin::relax_polished(&potential, &side(-1.0), &options, polish_fmax)?;
+                let one = relax_polished(&potential, &side(1.0), &options, polish_fmax)?;
+                let two = relax_polished(&potential, &side(-1.0), &options, polish_fmax)?;
                 assert!(one.converged && two.converged);
                 let comparer = Comparer::for_molecules(&one.structure, &molecules, duplicates)?;
                 let mut store = MinimaStore::new(comparer);
