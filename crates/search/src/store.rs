@@ -154,10 +154,10 @@ pub enum StoreError {
     },
     /// The reference's cell is unusable.
     #[error("cell: {0}")]
-    Cell(#[from] CellError),
+    Cell(CellError),
     /// The molecular bonds of the reference could not be found.
     #[error("molecular graph: {0}")]
-    Bonds(#[from] ClassifyError),
+    Bonds(ClassifyError),
     /// A structure does not match the reference's atoms.
     #[error("structure has atoms {found:?}, the reference {expected:?}")]
     Atoms {
@@ -166,6 +166,19 @@ pub enum StoreError {
         /// The structure's.
         found: String,
     },
+}
+
+// Wrapped errors are part of the message, not a `source()` (see dic::DicError).
+impl From<CellError> for StoreError {
+    fn from(error: CellError) -> Self {
+        StoreError::Cell(error)
+    }
+}
+
+impl From<ClassifyError> for StoreError {
+    fn from(error: ClassifyError) -> Self {
+        StoreError::Bonds(error)
+    }
 }
 
 /// How structures are compared: decided by whether the system has molecules.
