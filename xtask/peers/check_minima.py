@@ -28,6 +28,14 @@ Clustering is by leaders, lowest energy first: each minimum joins the first
 cluster whose lowest member it matches. Prints the stored, independent and
 reported counts and whether they agree within max(2, 25 %); exits 1 when not.
 
+The stored minima are one representative per merged group, so this recount
+cannot see minima merged that are distinct. For that, rerun the search with
+a strict comparer (`[duplicates] rmsd_tolerance = 1e-6`, `position_tolerance
+= 1e-6`, `energy_tolerance = 1e-9`): walkers move to the trial's own
+structure, never to a stored one, so the run makes the same steps and stores
+every relaxation; the recount of that run is the number of distinct minima
+the original run visited.
+
     cargo build --release -p cli
     /work/main/target/peers-venv/bin/python xtask/peers/check_minima.py \
         target/release/curvhop RUN_DIR CONFIG.toml
