@@ -26,9 +26,9 @@ use serde::{Deserialize, Serialize};
 use crate::classify::{Classification, ClassifyError, Molecules};
 use crate::moves::TrialMove;
 use crate::observe::{Observer, ObserverError};
-use crate::relax::{RelaxError, RelaxOptions, relax};
+use crate::relax::{RelaxError, RelaxOptions};
 use crate::rng::step_rng;
-use crate::store::{Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError};
+use crate::store::{Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError, relax_polished};
 
 /// Why a search cannot go on.
 #[derive(Debug, thiserror::Error)]
@@ -311,6 +311,7 @@ struct Shared<'a> {
     relax: &'a RelaxOptions,
     molecules: &'a Molecules,
     settings: &'a BasinSettings,
+    polish_fmax: f64,
 }
 
 impl Shared<'_> {
@@ -366,7 +367,12 @@ impl Shared<'_> {
                     outcome.rejected_before_relax = true;
                     outcome.early_fragments = c.fragments.clone();
                 } else if outcome.error.is_none() {
-                    match relax(self.potential, &trial.structure, self.relax) {
+                    match relax_polished(
+                        self.potential,
+                        &trial.structure,
+                        self.relax,
+                        self.polish_fmax,
+                    ) {
                         Err(error) => outcome.error = Some(format!("relaxation: {error}")),
                         Ok(relaxed) => {
                             outcome.relax_steps = relaxed.steps;
@@ -468,9 +474,9 @@ impl<'p> Search<'p> {
                 "the checkpoint's walkers or minima are missing".into(),
             ));
         }
-        let comparer = Comparer::new(
+        let comparer = Comparer::for_molecules(
             &checkpoint.minima[0].structure,
-            molecules.atoms(),
+            &molecules,
             checkpoint.duplicates.clone(),
         )?;
         let store = MinimaStore::restore(comparer, checkpoint.minima)?;
@@ -604,8 +610,13 @@ impl<'p> Search<'p> {
     /// Relax the start: minimum 0, where every walker begins.
     fn start(&mut self) -> Result<StepRecord, SearchError> {
         let started = Instant::now();
-        let relaxed =
-            relax(self.potential, &self.reference, &self.relax).map_err(SearchError::Start)?;
+        let relaxed = relax_polished(
+            self.potential,
+            &self.reference,
+            &self.relax,
+            self.duplicates.polish_fmax,
+        )
+        .map_err(SearchError::Start)?;
         if !relaxed.converged {
             return Err(SearchError::Start(RelaxError::InvalidOption {
                 key: "max_steps",
@@ -614,11 +625,8 @@ impl<'p> Search<'p> {
             }));
         }
         let classification = self.molecules.classify(&relaxed.structure)?;
-        let comparer = Comparer::new(
-            &relaxed.structure,
-            self.molecules.atoms(),
-            self.duplicates.clone(),
-        )?;
+        let comparer =
+            Comparer::for_molecules(&relaxed.structure, &self.molecules, self.duplicates.clone())?;
         let mut store = MinimaStore::new(comparer);
         store.record(&relaxed.structure, relaxed.energy, &classification, 0, 0)?;
         self.walkers = (0..self.settings.walkers)
@@ -804,6 +812,7 @@ impl<'p> Search<'p> {
                 relax: &self.relax,
                 molecules: &self.molecules,
                 settings: &self.settings,
+                polish_fmax: self.duplicates.polish_fmax,
             };
             let walkers = &self.walkers[first..first + active];
             let movers = &mut movers[first..first + active];

@@ -19,6 +19,11 @@
 //! [moves]
 //! coords = "cdic"                # search::moves::MoveOptions
 //! step_width = 1.25
+//!
+//! [duplicates]                     # search::store::DuplicateOptions
+//! polish_fmax = 0.001              # eV/Å: relax on to this before comparing
+//! rmsd_tolerance = 0.125           # Å, heavy atoms, molecules
+//! energy_tolerance = 0.001         # eV
 //! ```
 //!
 //! TOML (via the `toml` crate) because it is what lumol and Cargo users
@@ -103,12 +108,6 @@ pub struct SearchOptions {
     pub acceptance: Acceptance,
     /// Independent chains run side by side, seeds derived from the one seed.
     pub walkers: usize,
-    /// Duplicate detection: energies closer than this may be one minimum (eV, or ε).
-    pub energy_tolerance: f64,
-    /// Duplicate detection: largest atom displacement within one minimum (Å, or σ).
-    pub position_tolerance: f64,
-    /// Gas phase: count mirror images as one minimum.
-    pub mirror_images: bool,
     /// Reject trials whose molecular bonds changed before relaxing them
     /// (default: on for curvilinear moves, off for Cartesian ones).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -139,9 +138,6 @@ impl Default for SearchOptions {
             kt: None,
             acceptance: Acceptance::Lowest,
             walkers: 1,
-            energy_tolerance: DuplicateOptions::default().energy_tolerance,
-            position_tolerance: DuplicateOptions::default().position_tolerance,
-            mirror_images: DuplicateOptions::default().mirror_images,
             dissociation_check: None,
             accept_dissociated: None,
             new_contacts: NewContacts::Reject,
@@ -156,15 +152,6 @@ impl SearchOptions {
     /// k_B·T in the model's energy unit: `kT` if given, else k_B × temperature (eV).
     pub fn kt(&self) -> f64 {
         self.kt.unwrap_or(BOLTZMANN_EV_PER_K * self.temperature)
-    }
-
-    /// The duplicate-detection settings.
-    pub fn duplicates(&self) -> DuplicateOptions {
-        DuplicateOptions {
-            energy_tolerance: self.energy_tolerance,
-            position_tolerance: self.position_tolerance,
-            mirror_images: self.mirror_images,
-        }
     }
 }
 
@@ -204,6 +191,9 @@ pub struct Config {
     /// Trial moves (`search::moves::MoveOptions`).
     #[serde(default)]
     pub moves: MoveOptions,
+    /// What makes two minima one: polish, tolerances (`search::store::DuplicateOptions`).
+    #[serde(default)]
+    pub duplicates: DuplicateOptions,
 }
 
 /// Levenshtein edit distance between two keys.
@@ -372,8 +362,6 @@ impl Config {
         }
         let positive = [
             ("temperature", s.temperature),
-            ("energy_tolerance", s.energy_tolerance),
-            ("position_tolerance", s.position_tolerance),
             ("checkpoint_seconds", s.checkpoint_seconds),
         ];
         for (key, value) in positive {
@@ -402,6 +390,15 @@ impl Config {
                 "bond_tolerance",
                 s.bond_tolerance.to_string(),
                 "a finite number ≥ 0 (Å)",
+            ));
+        }
+        if let Err(crate::store::StoreError::Tolerance { key, value }) = self.duplicates.validate()
+        {
+            return Err(invalid(
+                "duplicates",
+                key,
+                value.to_string(),
+                "a finite number > 0",
             ));
         }
         if let Err(crate::relax::RelaxError::InvalidOption {
@@ -454,6 +451,8 @@ mod tests {
         assert!((config.search.kt() - 300.0 * BOLTZMANN_EV_PER_K).abs() < 1e-15);
         assert_eq!(config.relax.fmax, 0.025);
         assert_eq!(config.moves.coords, crate::moves::MoveCoordinates::Dic);
+        assert_eq!(config.duplicates, DuplicateOptions::default());
+        assert_eq!(config.duplicates.polish_fmax, 1e-3);
         assert_eq!(
             config.structure_path(Path::new("dir/run.toml")),
             PathBuf::from("dir/lj13.xyz")
@@ -515,6 +514,13 @@ mod tests {
             e.starts_with("run.toml:2: [moves]:") && e.contains("fraction"),
             "{e}"
         );
+        let e = error("structure = \"a.xyz\"\n[duplicates]\n\nrmsd_tolerance = 0\n");
+        assert_eq!(
+            e,
+            "run.toml:4: `duplicates.rmsd_tolerance` = 0: expected a finite number > 0"
+        );
+        let e = error("structure = \"a.xyz\"\n[duplicates]\npolish = 0.01\n");
+        assert!(e.contains("did you mean `polish_fmax`?"), "{e}");
         let e = error("structure = \"a.xyz\"\n[relax]\nfmax = -1\n");
         assert!(e.starts_with("run.toml:3: `relax.fmax`"), "{e}");
     }
