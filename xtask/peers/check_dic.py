@@ -33,8 +33,10 @@ import sys
 import tempfile
 
 import numpy as np
-from rdkit import Chem
-from rdkit.Chem import AllChem
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import molecules  # noqa: E402
+from molecules import write_extxyz  # noqa: E402
 
 MOLECULES = {
     "ethanol": ("CCO", False),
@@ -55,23 +57,7 @@ failures = []
 
 
 def conformer(smiles):
-    mol = Chem.AddHs(Chem.MolFromSmiles(smiles))
-    params = AllChem.ETKDGv3()
-    params.randomSeed = 11
-    if AllChem.EmbedMolecule(mol, params) != 0:
-        raise RuntimeError(f"RDKit could not embed {smiles}")
-    AllChem.MMFFOptimizeMolecule(mol, maxIters=5000)
-    positions = mol.GetConformer().GetPositions()
-    symbols = [a.GetSymbol() for a in mol.GetAtoms()]
-    bonds = sorted(sorted((b.GetBeginAtomIdx(), b.GetEndAtomIdx())) for b in mol.GetBonds())
-    return symbols, positions, bonds
-
-
-def write_extxyz(path, symbols, positions):
-    with open(path, "w") as handle:
-        handle.write(f"{len(symbols)}\nProperties=species:S:1:pos:R:3 pbc=\"F F F\"\n")
-        for s, p in zip(symbols, positions):
-            handle.write(f"{s} {p[0]:.10f} {p[1]:.10f} {p[2]:.10f}\n")
+    return molecules.conformer(smiles, seed=11)
 
 
 def read_extxyz(path):
@@ -221,4 +207,5 @@ def main():
     print("\nall checks passed")
 
 
-main()
+if __name__ == "__main__":
+    main()

@@ -26,8 +26,9 @@ import sys
 import tempfile
 
 import numpy as np
-from rdkit import Chem
-from rdkit.Chem import AllChem
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from molecules import conformer, write_extxyz  # noqa: E402
 
 MOLECULES = {
     "ibuprofen": "CC(C)Cc1ccc(cc1)C(C)C(=O)O",
@@ -37,26 +38,6 @@ MOLECULES = {
 }
 STEP_WIDTHS = (1.5, 2.0, 2.5)
 BOND_TOLERANCE = 1e-3
-
-
-def conformer(smiles):
-    mol = Chem.AddHs(Chem.MolFromSmiles(smiles))
-    params = AllChem.ETKDGv3()
-    params.randomSeed = 7
-    if AllChem.EmbedMolecule(mol, params) != 0:
-        raise RuntimeError(f"RDKit could not embed {smiles}")
-    AllChem.MMFFOptimizeMolecule(mol, maxIters=5000)
-    positions = mol.GetConformer().GetPositions()
-    symbols = [a.GetSymbol() for a in mol.GetAtoms()]
-    bonds = [(b.GetBeginAtomIdx(), b.GetEndAtomIdx()) for b in mol.GetBonds()]
-    return symbols, positions, bonds
-
-
-def write_extxyz(path, symbols, positions):
-    with open(path, "w") as handle:
-        handle.write(f"{len(symbols)}\nProperties=species:S:1:pos:R:3 pbc=\"F F F\"\n")
-        for s, p in zip(symbols, positions):
-            handle.write(f"{s} {p[0]:.10f} {p[1]:.10f} {p[2]:.10f}\n")
 
 
 def read_positions(path):
@@ -78,7 +59,7 @@ def main():
     failures = []
     with tempfile.TemporaryDirectory() as scratch:
         for name, smiles in MOLECULES.items():
-            symbols, positions, bonds = conformer(smiles)
+            symbols, positions, bonds = conformer(smiles, seed=7)
             path = os.path.join(scratch, name.replace(" ", "_") + ".extxyz")
             write_extxyz(path, symbols, positions)
             start = lengths(read_positions(path), bonds)

@@ -214,6 +214,17 @@ impl Moves {
         )
     }
 
+    /// The method's settings as JSON (the start of a results row).
+    fn json(&self) -> Value {
+        json!({
+            "method": self.method(),
+            "coords": self.coords,
+            "fraction": self.fraction,
+            "constrained": self.constrained,
+            "step_width": self.step_width,
+        })
+    }
+
     fn label(&self) -> String {
         format!("{} dr {:.2}", self.method(), self.step_width)
     }
@@ -1097,15 +1108,10 @@ pub fn run(args: &[String]) -> Result<()> {
                 cell_text(&agg["failed_steps"], 1),
                 mean(&agg["mean_relax_steps"]),
             );
-            rows.push(json!({
-                "method": moves.method(),
-                "coords": moves.coords,
-                "fraction": moves.fraction,
-                "constrained": moves.constrained,
-                "step_width": moves.step_width,
-                "paper_unique_intact_minima": paper,
-                "curvhop": agg,
-            }));
+            let mut row = moves.json();
+            row["paper_unique_intact_minima"] = json!(paper);
+            row["curvhop"] = agg;
+            rows.push(row);
         }
         report.push('\n');
         let find = |method: &str, dr: f64| {
@@ -1195,19 +1201,14 @@ pub fn run(args: &[String]) -> Result<()> {
             }
             let _ = writeln!(report, "{line}");
             let metrics: Vec<_> = finished.iter().map(run_metrics).collect();
-            rows.push(json!({
-                "method": moves.method(),
-                "coords": moves.coords,
-                "fraction": moves.fraction,
-                "constrained": moves.constrained,
-                "step_width": moves.step_width,
-                "paper": {
+            let mut row = moves.json();
+            row["paper"] = json!({
                     "dissociations": paper[0], "starting_geometry": paper[1],
-                    "different_adsorption_site": paper[2], "new_structures": paper[3],
-                },
-                "curvhop": agg,
-                "runs": aggregate(&metrics),
-            }));
+                "different_adsorption_site": paper[2], "new_structures": paper[3],
+            });
+            row["curvhop"] = agg;
+            row["runs"] = aggregate(&metrics);
+            rows.push(row);
         }
         report.push('\n');
         let by = |cc: bool, key: &str| -> Vec<f64> {
