@@ -339,7 +339,12 @@ impl Shared<'_> {
         let proposal = mover.propose(&walker.current, &mut rng);
         outcome.move_seconds = started.elapsed().as_secs_f64();
         match proposal {
-            Err(error) => outcome.error = Some(format!("trial move: {error}")),
+            Err(error) => {
+                if let crate::moves::MoveError::Exhausted { draws, .. } = &error {
+                    outcome.draws = *draws;
+                }
+                outcome.error = Some(format!("trial move: {error}"));
+            }
             Ok(trial) => {
                 outcome.draws = trial.draws;
                 outcome.shortened = trial.shortened;

@@ -283,3 +283,63 @@ fn lj38_from_a_uniform_random_start_with_a_close_pair_relaxes_and_searches()
     assert!(summary.lowest_energy < -150.0, "{}", summary.lowest_energy);
     Ok(())
 }
+
+/// Water with its stretches frozen at dr 30 Å: every draw asks the bend to
+/// pass 0 or π. Without shortening each step fails with a reason that says
+/// so, the search finishes, and the counts say what happened.
+#[test]
+fn steps_whose_every_draw_hits_a_wall_fail_with_a_reason() -> Result<(), SearchError> {
+    let water = Structure::new(
+        vec![8, 1, 1],
+        vec![
+            [0.0, 0.0, 0.0],
+            [0.7572, 0.5865, 0.0],
+            [-0.7572, 0.5865, 0.0],
+        ],
+    );
+    let valence = match potentials::Valence::new(&water) {
+        Ok(v) => v,
+        Err(e) => panic!("{e}"),
+    };
+    let options = search::moves::MoveOptions {
+        constrain: vec!["stretches".into()],
+        step_width: 30.0,
+        max_redraws: 2,
+        shorten_last: false,
+        ..search::moves::MoveOptions::default()
+    };
+    let mover = match search::moves::build_move(&options, &water) {
+        Ok(m) => m,
+        Err(e) => panic!("{e}"),
+    };
+    let mut search = Search::new(
+        &valence,
+        water.clone(),
+        search::config::relax_defaults(),
+        Molecules::detect(&water, 0.5)?,
+        DuplicateOptions::default(),
+        BasinSettings {
+            dissociation_check: true,
+            accept_dissociated: false,
+            ..settings(4, 1, 1, Acceptance::Lowest)
+        },
+        serde_json::Value::Null,
+    )?;
+    let mut recorder = Recorder::default();
+    search.run(&mut [mover], &mut [&mut recorder], &AtomicBool::new(false))?;
+    let summary = search.summary();
+    assert_eq!(summary.steps, 4);
+    assert_eq!(summary.failed_steps, 4, "{summary:?}");
+    assert_eq!(summary.redrawn_moves, 4);
+    assert_eq!(summary.redraws, 8);
+    for record in recorder.records.iter().filter(|r| r.step > 0) {
+        let error = record.error.as_deref().unwrap_or("");
+        assert!(
+            error.starts_with("trial move: no realizable step in 3 draws;"),
+            "{error}"
+        );
+        assert_eq!(record.draws, 3);
+        assert!(record.minimum.is_none());
+    }
+    Ok(())
+}
