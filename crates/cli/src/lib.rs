@@ -17,6 +17,7 @@ pub mod move_cmd;
 pub mod potential_args;
 pub mod relax;
 pub mod search;
+pub mod worker;
 
 /// Global structure search with curvilinear trial moves.
 #[derive(Debug, Parser)]
@@ -42,6 +43,9 @@ pub enum Command {
     Search(search::Args),
     /// Turn a search directory into report.md with SVG plots (unique minima, energies, sites).
     Analyze(analyze::Args),
+    /// Serve one energy model over stdin/stdout for a parent curvhop (`isolate = true`).
+    #[command(hide = true)]
+    Worker(worker::Args),
 }
 
 /// Parse `args` (program name first), run the subcommand and return the exit code.
@@ -72,6 +76,7 @@ where
         Command::Relax(args) => relax::run(args),
         Command::Search(args) => search::run(args),
         Command::Analyze(args) => analyze::run(args),
+        Command::Worker(args) => worker::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

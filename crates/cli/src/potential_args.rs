@@ -63,7 +63,7 @@ impl PotentialArgs {
     /// The model for `structure`, checked against it.
     pub fn build(&self, structure: &Structure) -> Result<Box<dyn Potential>> {
         let config = self.config(structure)?;
-        Ok(config.build(structure)?)
+        Ok(config.build_with(structure, Some(&crate::worker::command()?))?)
     }
 }
 

@@ -103,11 +103,13 @@ impl Observer for Progress {
     }
 }
 
-/// The resolved config, less what may change between a run and its resumption.
+/// The resolved config, less what may change between a run and its resumption
+/// (steps, checkpoint interval, the worker-death limit).
 fn context(config: &Config) -> Result<serde_json::Value> {
     let mut config = config.clone();
     config.search.steps = 0;
     config.search.checkpoint_seconds = 0.0;
+    config.search.max_worker_deaths = 0;
     Ok(serde_json::to_value(&config)?)
 }
 
@@ -148,7 +150,7 @@ pub fn run(args: Args) -> Result<()> {
     let structure = atoms::io::read_first(&structure_path)?;
     let potential = config
         .potential
-        .build(&structure)
+        .build_with(&structure, Some(&crate::worker::command()?))
         .with_context(|| format!("{}: [potential]", args.config.display()))?;
     let s = &config.search;
     let dissociation_check = s
@@ -207,6 +209,7 @@ pub fn run(args: Args) -> Result<()> {
             context,
         )?
     };
+    search.set_max_worker_deaths(s.max_worker_deaths);
     let mut directory = RunDirectory::open(&out, args.resume, s.checkpoint_seconds)?;
     let show = !args.quiet && std::io::stderr().is_terminal();
     let mut progress = Progress::new(config.search.steps);

@@ -459,9 +459,19 @@ impl Composite {
                 let energy = part
                     .model
                     .energy_forces(&sub, &mut part_forces)
-                    .map_err(|error| PotentialError::Engine {
-                        model: "composite".into(),
-                        message: format!("part {}: {error}", part.label),
+                    .map_err(|error| match error {
+                        // Kept as it is, so that the search sees a worker's death.
+                        PotentialError::WorkerDied { model, pid, status } => {
+                            PotentialError::WorkerDied {
+                                model: format!("composite part {}: {model}", part.label),
+                                pid,
+                                status,
+                            }
+                        }
+                        error => PotentialError::Engine {
+                            model: "composite".into(),
+                            message: format!("part {}: {error}", part.label),
+                        },
                     })?;
                 let cached = Cached {
                     positions,
@@ -511,6 +521,21 @@ fn scatter(cached: &Cached, atoms: &[usize], forces: &mut [[f64; 3]]) {
 impl Potential for Composite {
     fn name(&self) -> &str {
         "composite"
+    }
+
+    fn begin_relaxation(&self, start: &Structure) {
+        if start.len() != self.numbers.len() {
+            // energy_terms reports the mismatch at the first evaluation.
+            return;
+        }
+        for part in &self.parts {
+            let mut sub = sub_structure(start, &part.atoms);
+            if !part.periodic {
+                sub.cell = None;
+                sub.pbc = [false; 3];
+            }
+            part.model.begin_relaxation(&sub);
+        }
     }
 
     fn energy_forces(

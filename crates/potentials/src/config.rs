@@ -57,6 +57,7 @@
 //! electronic_temperature = 300.0   # K
 //! max_iterations = 250         # SCF
 //! persistent = true            # keep the calculator between calls
+//! isolate = true               # compute in a worker process (curvhop program)
 //! # accuracy = 1.0             # 1e-4 … 1e3
 //! # log = "xtb.log"            # the library's printout (default: muted)
 //! # library = "/usr/lib/x86_64-linux-gnu/libxtb.so.6"
@@ -73,6 +74,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::composite::{Composite, CouplingOptions, LennardJonesCoupling, Part, sub_structure};
 use crate::valence::{Valence, ValenceOptions};
+use crate::worker::{WorkerCommand, WorkerPotential};
 use crate::xtb::{Method, Xtb, XtbOptions};
 use crate::{Emt, LennardJones, Morse, Potential, PotentialError};
 
@@ -376,7 +378,20 @@ impl PotentialConfig {
 
     /// The model, checked against `reference` (the structure it will be used
     /// on): parameters in range, every element covered, periodicity supported.
+    /// Every model runs in this process (xtb's `isolate` is for
+    /// [`PotentialConfig::build_with`]).
     pub fn build(&self, reference: &Structure) -> Result<Box<dyn Potential>, PotentialError> {
+        self.build_with(reference, None)
+    }
+
+    /// [`PotentialConfig::build`], but an xtb model with `isolate = true`
+    /// (also a composite's xtb part) runs in a worker process started with
+    /// `worker` (see [`crate::worker`]) when one is given.
+    pub fn build_with(
+        &self,
+        reference: &Structure,
+        worker: Option<&WorkerCommand>,
+    ) -> Result<Box<dyn Potential>, PotentialError> {
         match self {
             PotentialConfig::LennardJones(c) => {
                 let model = LennardJones {
@@ -407,7 +422,25 @@ impl PotentialConfig {
             PotentialConfig::Valence(options) => {
                 Ok(Box::new(Valence::with_options(reference, options.clone())?))
             }
-            PotentialConfig::Composite(config) => Ok(Box::new(config.build(reference)?)),
+            PotentialConfig::Composite(config) => {
+                Ok(Box::new(config.build_with(reference, worker)?))
+            }
+            PotentialConfig::Xtb(options) if options.isolate && worker.is_some() => {
+                let command = worker.ok_or_else(|| PotentialError::Engine {
+                    model: "xtb".into(),
+                    message: "no worker program".into(),
+                })?;
+                // The worker computes in-process what it is sent.
+                let inner = PotentialConfig::Xtb(XtbOptions {
+                    isolate: false,
+                    ..options.clone()
+                });
+                Ok(Box::new(WorkerPotential::new(
+                    command.clone(),
+                    &inner,
+                    reference,
+                )?))
+            }
             PotentialConfig::Xtb(options) => {
                 let model = Xtb::new(options.clone())?;
                 model.check_structure(reference)?;
@@ -421,6 +454,15 @@ impl CompositeConfig {
     /// The composite model for `reference`: each part's selection resolved
     /// on it and its model built for that sub-structure.
     pub fn build(&self, reference: &Structure) -> Result<Composite, PotentialError> {
+        self.build_with(reference, None)
+    }
+
+    /// [`CompositeConfig::build`] with the parts built by [`PotentialConfig::build_with`].
+    pub fn build_with(
+        &self,
+        reference: &Structure,
+        worker: Option<&WorkerCommand>,
+    ) -> Result<Composite, PotentialError> {
         let mut parts = Vec::with_capacity(self.parts.len());
         for (p, part) in self.parts.iter().enumerate() {
             let invalid = |reason: String| PotentialError::InvalidParameter {
@@ -443,14 +485,13 @@ impl CompositeConfig {
                 sub.cell = None;
                 sub.pbc = [false; 3];
             }
-            let model =
-                part.model
-                    .build(&sub)
-                    .map_err(|error| PotentialError::InvalidParameter {
-                        model: "composite".into(),
-                        name: format!("parts[{p}]"),
-                        reason: format!("{label}: {error}"),
-                    })?;
+            let model = part.model.build_with(&sub, worker).map_err(|error| {
+                PotentialError::InvalidParameter {
+                    model: "composite".into(),
+                    name: format!("parts[{p}]"),
+                    reason: format!("{label}: {error}"),
+                }
+            })?;
             parts.push(Part {
                 label,
                 atoms,

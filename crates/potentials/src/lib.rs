@@ -20,6 +20,10 @@
 //!   parameters, Lorentz–Berthelot mixing, periodic images).
 //! - [`PotentialConfig`]: the `[potential]` table of a config file and the
 //!   `--potential SPEC` of the command line, built into a `Box<dyn Potential>`.
+//! - [`worker::WorkerPotential`]: any of these computed in a child process
+//!   (a worker) over pipes, so that a crash of foreign code (libxtb) kills
+//!   the worker, not the search; [`relaxation`]: which relaxation a call
+//!   belongs to ([`Potential::begin_relaxation`]).
 //! - [`neighbours`]: the cell list and Verlet list the models use, with a
 //!   canonical pair order so that results are bit-for-bit reproducible.
 
@@ -32,7 +36,9 @@ pub mod lennard_jones;
 pub mod morse;
 pub mod neighbours;
 mod pair;
+pub mod relaxation;
 pub mod valence;
+pub mod worker;
 pub mod xtb;
 
 pub use composite::{Composite, CouplingOptions, LennardJonesCoupling};
@@ -41,10 +47,15 @@ pub use emt::{EMT_PARAMETERS, Emt, EmtParameters};
 pub use lennard_jones::LennardJones;
 pub use morse::Morse;
 pub use pair::DIRECT_LOOP_LIMIT;
+pub use relaxation::{Relaxation, RelaxationTracker};
 pub use valence::{Valence, ValenceOptions};
+pub use worker::WorkerPotential;
 
 /// Why a model could not give an energy.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+///
+/// Serializable so that a worker process can hand its error to the parent
+/// unchanged (see [`worker`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 pub enum PotentialError {
     /// The model has no parameters for an element in the structure.
     #[error("{model} has no parameters for element {symbol} (atom {index})")]
@@ -104,6 +115,24 @@ pub enum PotentialError {
         /// The engine's message.
         message: String,
     },
+    /// The worker process computing a model died (a signal such as SIGSEGV,
+    /// an exit, or a broken pipe); the next call starts a new worker.
+    #[error("{model}: worker process (pid {pid}) died: {status}")]
+    WorkerDied {
+        /// The model the worker computed, e.g. `xtb:gfnff`.
+        model: String,
+        /// The worker's process id.
+        pid: u32,
+        /// How it ended, e.g. `killed by signal 11 (SIGSEGV)`, with its last words on stderr.
+        status: String,
+    },
+}
+
+impl PotentialError {
+    /// Whether this is the death of a worker process ([`PotentialError::WorkerDied`]).
+    pub fn is_worker_death(&self) -> bool {
+        matches!(self, PotentialError::WorkerDied { .. })
+    }
 }
 
 /// An energy model: energy in eV and forces in eV/Å for a [`Structure`].
@@ -124,6 +153,18 @@ pub trait Potential: Send + Sync {
         structure: &Structure,
         forces: &mut [[f64; 3]],
     ) -> Result<f64, PotentialError>;
+
+    /// A relaxation starts at `start` on the calling thread; the evaluations
+    /// this thread makes until its next call belong to it.
+    ///
+    /// Models with state between calls use it to keep that state fixed
+    /// within one relaxation and history-independent across relaxations:
+    /// xtb sets its calculator up anew here (GFN-FF's topology then comes
+    /// from `start` and stays until the next relaxation). The default does
+    /// nothing.
+    fn begin_relaxation(&self, start: &Structure) {
+        let _ = start;
+    }
 
     /// The energy alone (eV). Models that can skip the forces override this.
     fn energy(&self, structure: &Structure) -> Result<f64, PotentialError> {

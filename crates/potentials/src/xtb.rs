@@ -32,7 +32,20 @@
 //! starts from the previous call's density. The calculator is set up anew
 //! ([`Xtb::setups`] counts how often) when
 //! - the atoms change (number, order or elements), or the periodicity;
-//! - for GFN-FF, the bond graph changes. GFN-FF fixes its topology (bonds,
+//! - a call belongs to another relaxation than the one the calculator was
+//!   set up for ([`Potential::begin_relaxation`], which the local
+//!   optimizers of `search::relax` call at their start). The calculator is
+//!   then set up *at that relaxation's start structure* and moved to the
+//!   call's positions, so within one relaxation GFN-FF's topology is the
+//!   start's and never changes (a relaxation sees one smooth energy
+//!   surface, whatever bonds break on the way), and every relaxation's
+//!   result depends on its start alone, not on the calls before it (xTB's
+//!   SCF starts from scratch in each relaxation). Walkers relaxing on
+//!   several threads each have their own relaxation; calls from them
+//!   alternating on one model set it up at each switch;
+//! - outside any relaxation (a thread that never called
+//!   `begin_relaxation`: single energies), for GFN-FF, when the bond graph
+//!   changes. GFN-FF fixes its topology (bonds,
 //!   rings, hybridization, topological charges) when the calculator is set
 //!   up, as the xtb program does for an optimization; curvhop tracks the
 //!   bonds it saw then, i–j bonded when r_ij < 1.2 (R_i + R_j) with Cordero's
@@ -62,9 +75,19 @@
 //! methods, are unaffected). So once GFN0-xTB has been set up in a process,
 //! setting up GFN2-xTB is an error: run them in separate processes.
 //!
-//! **Files.** Like the xtb program, GFN-FF's setup writes `gfnff_topo` and
-//! `gfnff_adjacency` into the working directory (curvhop never reads them
-//! back) and reads fragment charges from a `.CHRG` file there if one exists.
+//! **Files.** GFN-FF's setup writes `gfnff_topo` and `gfnff_adjacency`
+//! into the working directory (libxtb 6.5 hard-codes the names; its C API
+//! never reads them back) and would read fragment charges from a `.CHRG`
+//! file there. libxtb has no setting for that directory, so each [`Xtb`]
+//! makes a private scratch directory (`$TMPDIR/curvhop-xtb-PID-N`, removed
+//! when the model is dropped) and every setup runs with the process's
+//! working directory changed to it and back, under the library lock: the
+//! files never land in the user's directory and a `.CHRG` there is not
+//! read (set `charge` instead). The working directory is process-wide, so
+//! another thread opening a *relative* path during a setup would resolve
+//! it in the scratch directory; curvhop's search writes its outputs between
+//! rounds, never while walkers compute. A worker process
+//! ([`crate::worker`]) runs in a scratch directory of its own anyway.
 //!
 //! **Output** is muted; [`XtbOptions::log`] sends the library's full
 //! printout to a file instead (overwritten when the process first opens it,
@@ -77,13 +100,14 @@
 mod ffi;
 
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::Mutex;
 
 use atoms::Structure;
 use serde::{Deserialize, Serialize};
 
+use crate::relaxation::RelaxationTracker;
 use crate::{Potential, PotentialError, check_buffer};
 
 /// One Bohr in Å (`ase.units.Bohr`, from CODATA 2014).
@@ -190,6 +214,11 @@ pub struct XtbOptions {
     pub max_iterations: u32,
     /// Keep the calculator between calls (default); `false` sets it up anew for every call.
     pub persistent: bool,
+    /// Compute in a worker process of the curvhop program (default), so that
+    /// a crash inside libxtb fails one step instead of killing the search;
+    /// `false` calls libxtb in this process. Honoured where the program
+    /// builds the model ([`crate::PotentialConfig::build_with`]).
+    pub isolate: bool,
     /// A file for the library's printout (default: muted).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub log: Option<PathBuf>,
@@ -208,6 +237,7 @@ impl Default for XtbOptions {
             electronic_temperature: 300.0,
             max_iterations: 250,
             persistent: true,
+            isolate: true,
             log: None,
             library: None,
         }
@@ -326,6 +356,8 @@ struct Setup {
     pbc: [bool; 3],
     /// GFN-FF only: the bonds (i < j) at setup, sorted.
     bonds: Vec<(usize, usize)>,
+    /// The relaxation it was set up for ([`crate::Relaxation::token`]).
+    relaxation: Option<u64>,
 }
 
 /// The mutable part of an [`Xtb`]: the library objects and reusable buffers.
@@ -360,6 +392,15 @@ pub struct Xtb {
     library: String,
     api_version: i32,
     state: Mutex<State>,
+    relaxations: RelaxationTracker,
+    scratch: PathBuf,
+}
+
+impl Drop for Xtb {
+    fn drop(&mut self) {
+        // Best effort: a leftover directory in $TMPDIR harms nothing.
+        let _ = std::fs::remove_dir_all(&self.scratch);
+    }
 }
 
 impl fmt::Debug for Xtb {
@@ -388,6 +429,7 @@ impl Xtb {
             let lock = ffi::lock_library();
             ffi::Engine::new(api, &lock, options.log.as_deref()).map_err(XtbError::Library)?
         };
+        let scratch = scratch_directory()?;
         Ok(Self {
             name: format!("xtb:{}", options.method),
             library: api.location.clone(),
@@ -400,7 +442,14 @@ impl Xtb {
                 positions: Vec::new(),
                 gradient: Vec::new(),
             }),
+            relaxations: RelaxationTracker::new(),
+            scratch,
         })
+    }
+
+    /// The private directory the library's setup files are written to (see the module docs).
+    pub fn scratch_directory(&self) -> &Path {
+        &self.scratch
     }
 
     /// A model with the default options for `method`.
@@ -514,6 +563,45 @@ impl Xtb {
     }
 }
 
+/// A new private directory for one model's setup files.
+fn scratch_directory() -> Result<PathBuf, XtbError> {
+    static MADE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let directory = std::env::temp_dir().join(format!("curvhop-xtb-{}-{n}", std::process::id()));
+    std::fs::create_dir_all(&directory).map_err(|error| {
+        XtbError::Library(format!(
+            "cannot make the scratch directory {}: {error}",
+            directory.display()
+        ))
+    })?;
+    Ok(directory)
+}
+
+/// Run `work` with the process's working directory changed to `directory`,
+/// and back (see the module docs for why; the caller holds the library lock).
+fn in_directory<T>(
+    directory: &Path,
+    _lock: &ffi::LibraryLock,
+    work: impl FnOnce() -> Result<T, String>,
+) -> Result<T, String> {
+    let previous = std::env::current_dir()
+        .map_err(|error| format!("cannot read the working directory: {error}"))?;
+    std::env::set_current_dir(directory).map_err(|error| {
+        format!(
+            "cannot enter the scratch directory {}: {error}",
+            directory.display()
+        )
+    })?;
+    let result = work();
+    std::env::set_current_dir(&previous).map_err(|error| {
+        format!(
+            "cannot return to the working directory {}: {error}",
+            previous.display()
+        )
+    })?;
+    result
+}
+
 /// Find and load libxtb as the options and environment say.
 fn load_library(options: &XtbOptions) -> Result<&'static ffi::Api, XtbError> {
     let explicit = options
@@ -602,6 +690,10 @@ impl Potential for Xtb {
         &self.name
     }
 
+    fn begin_relaxation(&self, start: &Structure) {
+        self.relaxations.begin(start);
+    }
+
     fn energy_forces(
         &self,
         structure: &Structure,
@@ -623,12 +715,24 @@ impl Potential for Xtb {
         state.gradient.resize(3 * structure.len(), 0.0);
         let lattice = lattice_in_bohr(structure);
 
+        // The relaxation this call belongs to, if its start has these atoms.
+        let relaxation = self.relaxations.current().filter(|r| {
+            self.options.persistent
+                && r.start.numbers == structure.numbers
+                && r.start.pbc == structure.pbc
+        });
         let reusable = self.options.persistent
             && state.engine.is_set_up()
             && state.setup.as_ref().is_some_and(|setup| {
                 setup.numbers == structure.numbers
                     && setup.pbc == structure.pbc
-                    && !(method == Method::GfnFf && bond_graph_changed(structure, &setup.bonds))
+                    && match &relaxation {
+                        Some(r) => setup.relaxation == Some(r.token),
+                        None => {
+                            !(method == Method::GfnFf
+                                && bond_graph_changed(structure, &setup.bonds))
+                        }
+                    }
             });
 
         let lock = ffi::lock_library();
@@ -636,14 +740,22 @@ impl Potential for Xtb {
             state.engine.update(&lock, &state.positions, lattice)
         } else {
             state.setup = None;
+            // Set up at the relaxation's start (its topology), then move to this call's positions.
+            let origin: &Structure = relaxation.as_ref().map_or(structure, |r| &r.start);
+            let origin_positions: Vec<f64> = origin
+                .positions
+                .iter()
+                .flat_map(|p| p.map(|x| x / BOHR_IN_ANGSTROM))
+                .collect();
+            let moved = origin.positions != structure.positions || origin.cell != structure.cell;
             let numbers: Vec<i32> = structure.numbers.iter().map(|&z| i32::from(z)).collect();
             let molecule = ffi::MoleculeInput {
                 numbers: &numbers,
-                positions: &state.positions,
+                positions: &origin_positions,
                 charge: f64::from(self.options.charge),
                 // Validated to fit by `XtbOptions::validate`.
                 unpaired: i32::try_from(self.options.unpaired_electrons).unwrap_or(i32::MAX),
-                lattice,
+                lattice: lattice_in_bohr(origin),
                 periodic: structure.pbc,
             };
             let settings = ffi::CalculatorSettings {
@@ -651,21 +763,28 @@ impl Potential for Xtb {
                 electronic_temperature: self.options.electronic_temperature,
                 max_iterations: i32::try_from(self.options.max_iterations).unwrap_or(i32::MAX),
             };
-            state
-                .engine
-                .setup(&lock, &molecule, method.parametrization(), settings)
-                .map(|()| {
-                    state.setups += 1;
-                    state.setup = Some(Setup {
-                        numbers: structure.numbers.clone(),
-                        pbc: structure.pbc,
-                        bonds: if method == Method::GfnFf {
-                            bonds(structure, BOND_FACTOR)
-                        } else {
-                            Vec::new()
-                        },
-                    });
-                })
+            let engine = &mut state.engine;
+            in_directory(&self.scratch, &lock, || {
+                engine.setup(&lock, &molecule, method.parametrization(), settings)
+            })
+            .and_then(|()| {
+                state.setups += 1;
+                state.setup = Some(Setup {
+                    numbers: structure.numbers.clone(),
+                    pbc: structure.pbc,
+                    bonds: if method == Method::GfnFf {
+                        bonds(origin, BOND_FACTOR)
+                    } else {
+                        Vec::new()
+                    },
+                    relaxation: relaxation.as_ref().map(|r| r.token),
+                });
+                if moved {
+                    state.engine.update(&lock, &state.positions, lattice)
+                } else {
+                    Ok(())
+                }
+            })
         };
         let result = prepared.and_then(|()| state.engine.singlepoint(&lock, &mut state.gradient));
         let energy = match result {

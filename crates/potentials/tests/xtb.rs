@@ -160,6 +160,128 @@ fn gfnff_keeps_its_topology_until_a_bond_breaks() {
     assert_eq!(xtb.setups(), 3, "new atoms: rebuilt");
 }
 
+/// Methane with hydrogen 1 pulled to 3 Å from the carbon (its C–H bond broken).
+fn methane_with_a_broken_bond() -> Structure {
+    let mut broken = read_molecule("methane");
+    let carbon = broken.positions[0];
+    let hydrogen = broken.positions[1];
+    let direction: Vec<f64> = (0..3).map(|k| hydrogen[k] - carbon[k]).collect();
+    let length = direction.iter().map(|d| d * d).sum::<f64>().sqrt();
+    for k in 0..3 {
+        broken.positions[1][k] = carbon[k] + 3.0 * direction[k] / length;
+    }
+    broken
+}
+
+#[test]
+fn within_a_relaxation_gfnff_keeps_the_start_topology() {
+    if !xtb_available() {
+        return;
+    }
+    let xtb = Xtb::with_method(Method::GfnFf).expect("libxtb loads");
+    let methane = read_molecule("methane");
+    let broken = methane_with_a_broken_bond();
+    let mut forces = vec![[0.0; 3]; methane.len()];
+    xtb.begin_relaxation(&methane);
+    xtb.energy_forces(&methane, &mut forces).expect("energy");
+    let stretched = xtb.energy_forces(&broken, &mut forces).expect("energy");
+    assert_eq!(
+        xtb.setups(),
+        1,
+        "a bond broke inside the relaxation: no rebuild"
+    );
+
+    // The same geometry in a relaxation that starts there has the broken
+    // topology: another energy, from a new setup.
+    xtb.begin_relaxation(&broken);
+    let rebuilt = xtb.energy_forces(&broken, &mut forces).expect("energy");
+    assert_eq!(xtb.setups(), 2, "a new relaxation: set up at its start");
+    assert!(
+        (stretched - rebuilt).abs() > 1e-3,
+        "the start's topology gives another energy: {stretched} vs {rebuilt} eV"
+    );
+    let fresh = Xtb::with_method(Method::GfnFf)
+        .expect("libxtb loads")
+        .energy(&broken)
+        .expect("energy");
+    assert!((rebuilt - fresh).abs() < 1e-9, "{rebuilt} vs {fresh} eV");
+}
+
+#[test]
+fn a_relaxation_gives_the_same_numbers_whatever_came_before() {
+    if !xtb_available() {
+        return;
+    }
+    // GFN2: the SCF would otherwise start from the previous call's density.
+    for method in [Method::GfnFf, Method::Gfn2] {
+        let benzene = read_molecule("benzene");
+        let mut moved = benzene.clone();
+        moved.positions[0][2] += 0.05;
+        let run = |xtb: &Xtb| {
+            xtb.begin_relaxation(&benzene);
+            let mut forces = vec![[0.0; 3]; benzene.len()];
+            let first = xtb.energy_forces(&benzene, &mut forces).expect("energy");
+            let second = xtb.energy_forces(&moved, &mut forces).expect("energy");
+            (first, second, forces)
+        };
+        let fresh = Xtb::with_method(method).expect("libxtb loads");
+        let expected = run(&fresh);
+        let used = Xtb::with_method(method).expect("libxtb loads");
+        used.begin_relaxation(&moved);
+        used.energy(&moved).expect("energy");
+        used.energy(&methane_with_a_broken_bond())
+            .expect("another molecule");
+        assert_eq!(run(&used), expected, "{method}: bit for bit");
+    }
+}
+
+#[test]
+fn relaxations_on_two_threads_each_keep_their_own_topology() {
+    if !xtb_available() {
+        return;
+    }
+    let xtb = Xtb::with_method(Method::GfnFf).expect("libxtb loads");
+    let methane = read_molecule("methane");
+    let broken = methane_with_a_broken_bond();
+    let alone = Xtb::with_method(Method::GfnFf).expect("libxtb loads");
+    alone.begin_relaxation(&methane);
+    let expected = alone.energy(&broken).expect("energy");
+    xtb.begin_relaxation(&methane);
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            // Another walker's relaxation from the broken geometry.
+            xtb.begin_relaxation(&broken);
+            xtb.energy(&broken).expect("energy");
+        });
+    });
+    assert_eq!(xtb.energy(&broken).expect("energy"), expected);
+}
+
+#[test]
+fn setup_files_go_to_the_private_scratch_directory() {
+    if !xtb_available() {
+        return;
+    }
+    let xtb = Xtb::with_method(Method::GfnFf).expect("libxtb loads");
+    xtb.energy(&read_molecule("methane")).expect("energy");
+    // The working directory `xtb_available` chose for this test process
+    // (reading it back here could race with another test's setup).
+    let working = std::env::temp_dir().join(format!("curvhop-xtb-tests-{}", std::process::id()));
+    assert!(working.is_dir(), "{}", working.display());
+    assert!(
+        !working.join("gfnff_topo").exists(),
+        "no setup file in the working directory"
+    );
+    let scratch = xtb.scratch_directory().to_path_buf();
+    assert!(
+        scratch.join("gfnff_topo").is_file(),
+        "{}",
+        scratch.display()
+    );
+    drop(xtb);
+    assert!(!scratch.exists(), "removed with the model");
+}
+
 #[test]
 fn a_non_persistent_model_sets_up_for_every_call() {
     if !xtb_available() {
@@ -435,7 +557,7 @@ fn xtb_tables_parse_with_the_program_defaults() -> Result<(), String> {
         parse_config(
             "[potential]\nkind = \"xtb\"\nmethod = \"gfn1\"\ncharge = -1\n\
              unpaired_electrons = 1\naccuracy = 0.1\nelectronic_temperature = 1000.0\n\
-             max_iterations = 500\npersistent = false\nlog = \"xtb.log\"\n"
+             max_iterations = 500\npersistent = false\nisolate = false\nlog = \"xtb.log\"\n"
         )?,
         PotentialConfig::Xtb(XtbOptions {
             method: Method::Gfn1,
@@ -445,6 +567,7 @@ fn xtb_tables_parse_with_the_program_defaults() -> Result<(), String> {
             electronic_temperature: 1000.0,
             max_iterations: 500,
             persistent: false,
+            isolate: false,
             log: Some("xtb.log".into()),
             library: None,
         })

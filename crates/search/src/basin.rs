@@ -48,7 +48,23 @@ pub enum SearchError {
     /// The settings or the checkpoint do not fit together.
     #[error("{0}")]
     Settings(String),
+    /// The model's worker process died in this many steps in a row (the
+    /// outputs and checkpoint are written first, so the search can resume).
+    #[error(
+        "the model's worker process died in {count} consecutive steps (limit max_worker_deaths = {limit}); last: {last}"
+    )]
+    WorkerDeaths {
+        /// Consecutive steps whose worker died.
+        count: u32,
+        /// The limit that was reached.
+        limit: u32,
+        /// The last step's reason.
+        last: String,
+    },
 }
+
+/// Consecutive worker deaths after which a search stops, unless set otherwise.
+pub const DEFAULT_MAX_WORKER_DEATHS: u32 = 5;
 
 /// Against which energy the Metropolis criterion compares a new minimum.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -234,6 +250,8 @@ struct Outcome {
     relax_steps: usize,
     evaluations: usize,
     error: Option<String>,
+    /// The model's worker process died during this step.
+    worker_died: bool,
     seconds: f64,
 }
 
@@ -260,6 +278,7 @@ impl Shared<'_> {
             relax_steps: 0,
             evaluations: 0,
             error: None,
+            worker_died: false,
             seconds: 0.0,
         };
         let proposal = mover.propose(&walker.current, &mut rng);
@@ -284,7 +303,13 @@ impl Shared<'_> {
                     outcome.early_fragments = c.fragments.clone();
                 } else if outcome.error.is_none() {
                     match relax(self.potential, &trial.structure, self.relax) {
-                        Err(error) => outcome.error = Some(format!("relaxation: {error}")),
+                        Err(error) => {
+                            outcome.worker_died = matches!(
+                                &error,
+                                RelaxError::Potential { source, .. } if source.is_worker_death()
+                            );
+                            outcome.error = Some(format!("relaxation: {error}"));
+                        }
                         Ok(relaxed) => {
                             outcome.relax_steps = relaxed.steps;
                             outcome.evaluations = relaxed.evaluations;
@@ -328,6 +353,8 @@ pub struct Search<'p> {
     elapsed_before: f64,
     started: Instant,
     context: serde_json::Value,
+    /// Steps in a row whose worker died, and the limit (see [`Search::set_max_worker_deaths`]).
+    worker_deaths: (u32, u32),
 }
 
 impl<'p> Search<'p> {
@@ -358,6 +385,7 @@ impl<'p> Search<'p> {
             elapsed_before: 0.0,
             started: Instant::now(),
             context,
+            worker_deaths: (0, DEFAULT_MAX_WORKER_DEATHS),
         })
     }
 
@@ -405,7 +433,15 @@ impl<'p> Search<'p> {
             elapsed_before: checkpoint.elapsed_seconds,
             started: Instant::now(),
             context: checkpoint.context,
+            worker_deaths: (0, DEFAULT_MAX_WORKER_DEATHS),
         })
+    }
+
+    /// Stop with [`SearchError::WorkerDeaths`] after `limit` consecutive
+    /// steps whose model worker died (default [`DEFAULT_MAX_WORKER_DEATHS`];
+    /// 0 never stops). The count starts at 0 on resume.
+    pub fn set_max_worker_deaths(&mut self, limit: u32) {
+        self.worker_deaths.1 = limit;
     }
 
     /// The loop's settings.
@@ -717,13 +753,31 @@ impl<'p> Search<'p> {
             let mut records = Vec::with_capacity(active);
             for (offset, outcome) in outcomes.into_iter().enumerate() {
                 let step = self.steps_done + 1 + offset as u64;
-                records.push(self.conclude(outcome, step)?);
+                let died = outcome.worker_died;
+                let record = self.conclude(outcome, step)?;
+                self.worker_deaths.0 = if died { self.worker_deaths.0 + 1 } else { 0 };
+                records.push(record);
             }
             self.steps_done += active as u64;
             for record in &records {
                 Self::notify(observers, |o| o.step(record, self))?;
             }
             Self::notify(observers, |o| o.round(self))?;
+            let (deaths, limit) = self.worker_deaths;
+            if limit > 0 && deaths >= limit {
+                // Outputs and checkpoint first, so that --resume continues from here.
+                Self::notify(observers, |o| o.finished(self))?;
+                let last = records
+                    .iter()
+                    .rev()
+                    .find_map(|r| r.error.clone())
+                    .unwrap_or_default();
+                return Err(SearchError::WorkerDeaths {
+                    count: deaths,
+                    limit,
+                    last,
+                });
+            }
         }
         Self::notify(observers, |o| o.finished(self))?;
         Ok(())

@@ -125,6 +125,9 @@ pub struct SearchOptions {
     pub bond_tolerance: f64,
     /// Seconds between checkpoints (also written at the end and on a clean stop).
     pub checkpoint_seconds: f64,
+    /// Stop (after writing the checkpoint) when the model's worker process
+    /// died in this many consecutive steps; 0: never stop for that.
+    pub max_worker_deaths: u32,
 }
 
 impl Default for SearchOptions {
@@ -143,6 +146,7 @@ impl Default for SearchOptions {
             molecules: None,
             bond_tolerance: 0.5,
             checkpoint_seconds: 10.0,
+            max_worker_deaths: crate::basin::DEFAULT_MAX_WORKER_DEATHS,
         }
     }
 }

@@ -57,9 +57,10 @@ pub fn water() -> Structure {
 
 /// Whether libxtb and the `xtb` program are both usable; prints why not.
 ///
-/// GFN-FF's setup writes `gfnff_topo` and `gfnff_adjacency` into the working
-/// directory, so the first call also moves this test process into a scratch
-/// directory, keeping the source tree clean.
+/// The first call also moves this test process into a fresh directory of
+/// its own, so that a setup file written into the working directory (which
+/// `Xtb` must not do: it writes into its private scratch directory) would
+/// show there and never in the source tree.
 pub fn xtb_available() -> bool {
     static AVAILABLE: OnceLock<Result<(), String>> = OnceLock::new();
     let available = AVAILABLE.get_or_init(|| {

@@ -339,6 +339,8 @@ pub fn relax_observed(
 ) -> Result<Relaxed, RelaxError> {
     options.validate()?;
     start.validate()?;
+    // Models with state (xtb's GFN-FF topology) keep it fixed from here to the end.
+    potential.begin_relaxation(start);
     let mut objective = Objective::new(potential, start);
     let mut point = objective.start_point()?;
     let start_energy = point.energy;
