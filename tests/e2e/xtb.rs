@@ -342,3 +342,193 @@ fn a_slab_gets_the_vacuum_padded_cell_advice() {
     assert!(stderr.contains("2-D periodicity"), "{stderr}");
     assert!(stderr.contains("vacuum"), "{stderr}");
 }
+
+/// A GFN-FF search config of glycine with Cartesian moves in `directory`;
+/// at 1 K a walker leaves its minimum only for a lower one.
+fn glycine_search(directory: &Path, steps: u64, extra_search: &str) -> PathBuf {
+    let structure = data("unseen/glycine.extxyz");
+    if let Err(error) = std::fs::copy(&structure, directory.join("glycine.extxyz")) {
+        panic!("{}: {error}", structure.display());
+    }
+    let config = directory.join("run.toml");
+    let text = format!(
+        "structure = \"glycine.extxyz\"\nseed = 1\n[potential]\nkind = \"xtb\"\n\
+         method = \"gfnff\"\n[search]\nsteps = {steps}\ntemperature = 1.0\ncheckpoint_seconds = 0.05\n\
+         {extra_search}\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
+    );
+    if let Err(error) = std::fs::write(&config, text) {
+        panic!("{}: {error}", config.display());
+    }
+    config
+}
+
+/// The lines of `DIR/steps.jsonl` without their timing field.
+fn step_lines(directory: &Path) -> Vec<serde_json::Value> {
+    let path = directory.join("steps.jsonl");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|error| panic!("{}: {error}", path.display()));
+    text.lines()
+        .map(|line| {
+            let mut value: serde_json::Value =
+                serde_json::from_str(line).unwrap_or_else(|error| panic!("{error}: {line}"));
+            if let serde_json::Value::Object(map) = &mut value {
+                map.remove("seconds");
+            }
+            value
+        })
+        .collect()
+}
+
+fn summary_of(directory: &Path) -> serde_json::Value {
+    let path = directory.join("summary.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|error| panic!("{}: {error}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|error| panic!("{error}: {text}"))
+}
+
+/// Issue 16: the xtb worker is killed by a real SIGSEGV in the middle of a
+/// relaxation; that step fails with the signal named, the search finishes,
+/// and every other step is exactly the undisturbed run's (the lost minimum
+/// aside: later minima are numbered one lower).
+#[test]
+fn a_worker_killed_by_sigsegv_fails_one_step_and_the_search_goes_on() {
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let config = glycine_search(&directory, 12, "");
+    let config = config.to_str().unwrap_or_default();
+    let undisturbed = curvhop_in(
+        &directory,
+        &["search", config, "--out", "a", "--quiet"],
+        &[],
+    );
+    assert!(
+        undisturbed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&undisturbed.stderr)
+    );
+    let reference = step_lines(&directory.join("a"));
+    // The victim: a rejected step (the walker stays where it was) that
+    // relaxed with at least 4 evaluations; the crash comes at its middle.
+    let evaluations = |line: &serde_json::Value| line["energy_evaluations"].as_u64().unwrap_or(0);
+    let victim = (1..reference.len())
+        .find(|&k| {
+            let line = &reference[k];
+            line["accepted"] == false && line["error"].is_null() && evaluations(line) >= 4
+        })
+        .unwrap_or_else(|| panic!("no rejected step to crash in: {reference:?}"));
+    let before: u64 = reference[..victim].iter().map(evaluations).sum();
+    let at = before + evaluations(&reference[victim]) / 2;
+    let marker = directory.join("crashed");
+    let hook = format!("{at}:{}", marker.display());
+    let disturbed = curvhop_in(
+        &directory,
+        &["search", config, "--out", "b", "--quiet"],
+        &[("CURVHOP_WORKER_SEGV_AT", &hook)],
+    );
+    assert!(
+        disturbed.status.success(),
+        "the search finishes: {}",
+        String::from_utf8_lossy(&disturbed.stderr)
+    );
+    assert!(marker.exists(), "the hook fired");
+    let lines = step_lines(&directory.join("b"));
+    assert_eq!(lines.len(), reference.len());
+    let error = lines[victim]["error"].as_str().unwrap_or_default();
+    assert!(
+        error.contains("xtb:gfnff") && error.contains("SIGSEGV") && error.contains("died"),
+        "step {victim}: {error}"
+    );
+    assert_eq!(lines[victim]["minimum"], serde_json::Value::Null);
+    // Minimum ids and "new" flags may shift after the victim (its minimum
+    // was not stored); everything else, trial energies included, is equal.
+    let without_ids = |line: &serde_json::Value| {
+        let mut line = line.clone();
+        if let serde_json::Value::Object(map) = &mut line {
+            map.remove("minimum");
+            map.remove("new_minimum");
+        }
+        line
+    };
+    for (k, (line, expected)) in lines.iter().zip(&reference).enumerate() {
+        if k < victim {
+            assert_eq!(line, expected, "step {k} is the undisturbed run's");
+        } else if k > victim {
+            assert_eq!(
+                without_ids(line),
+                without_ids(expected),
+                "step {k} is the undisturbed run's"
+            );
+        }
+    }
+    let (a, b) = (
+        summary_of(&directory.join("a")),
+        summary_of(&directory.join("b")),
+    );
+    assert_eq!(
+        b["failed_steps"].as_u64(),
+        a["failed_steps"].as_u64().map(|f| f + 1)
+    );
+    for key in ["steps", "accepted", "lowest_energy", "lowest_minimum"] {
+        assert_eq!(a[key], b[key], "{key}");
+    }
+    let _ = std::fs::remove_dir_all(&directory);
+}
+
+/// Workers that die in `max_worker_deaths` consecutive steps stop the
+/// search with an error after its checkpoint is written; it resumes.
+#[test]
+fn consecutive_worker_deaths_stop_a_resumable_search() {
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let config = glycine_search(&directory, 2, "max_worker_deaths = 3");
+    let config = config.to_str().unwrap_or_default();
+    let first = curvhop_in(
+        &directory,
+        &["search", config, "--out", "run", "--quiet"],
+        &[],
+    );
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    // Every worker now crashes at its first evaluation.
+    let stopped = curvhop_in(
+        &directory,
+        &[
+            "search", config, "--out", "run", "--resume", "--steps", "8", "--quiet",
+        ],
+        &[("CURVHOP_WORKER_SEGV_AT", "1")],
+    );
+    let stderr = String::from_utf8_lossy(&stopped.stderr);
+    assert_eq!(stopped.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("3 consecutive steps") && stderr.contains("SIGSEGV"),
+        "{stderr}"
+    );
+    let lines = step_lines(&directory.join("run"));
+    assert_eq!(lines.len(), 1 + 2 + 3, "start, 2 steps, 3 failed ones");
+    let summary = summary_of(&directory.join("run"));
+    assert_eq!(summary["steps"].as_u64(), Some(5));
+    let resumed = curvhop_in(
+        &directory,
+        &[
+            "search", config, "--out", "run", "--resume", "--steps", "8", "--quiet",
+        ],
+        &[],
+    );
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert_eq!(
+        summary_of(&directory.join("run"))["steps"].as_u64(),
+        Some(8)
+    );
+    let _ = std::fs::remove_dir_all(&directory);
+}

@@ -8,14 +8,21 @@
 //! driver runs in one directory, so the program reads the previous run's
 //! `gfnff_topo` and `xtbrestart` as well. The energies of the two must agree
 //! to 1e-6 Hartree, or the group fails.
+//!
+//! The cost of isolation: the same frames through libxtb in this process
+//! and through a worker process of the curvhop program
+//! (`potentials::worker`, what `isolate = true` runs; the program is built
+//! with `cargo build --release -p cli` first). Their energies must agree
+//! to 1e-6 Hartree, or the group fails.
 
 use std::fmt::Write as _;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
 use atoms::Structure;
-use potentials::Potential;
-use potentials::xtb::{HARTREE_IN_EV, Method, Xtb};
+use potentials::worker::{WorkerCommand, WorkerPotential};
+use potentials::xtb::{HARTREE_IN_EV, Method, Xtb, XtbOptions};
+use potentials::{Potential, PotentialConfig};
 
 use crate::bench::{Row, project_root, run_peer};
 
@@ -93,6 +100,21 @@ fn process_cpu_seconds() -> Result<f64> {
 /// (Hartree) of the last pass.
 fn time_library(method: Method, frames: &[Structure], passes: usize) -> Result<(Timing, Vec<f64>)> {
     let xtb = Xtb::with_method(method)?;
+    let (timing, energies) = time_model(&xtb, frames, passes)?;
+    ensure!(
+        xtb.setups() == 1,
+        "the calculator was set up {} times",
+        xtb.setups()
+    );
+    Ok((timing, energies))
+}
+
+/// [`time_library`] for any model.
+fn time_model(
+    xtb: &dyn Potential,
+    frames: &[Structure],
+    passes: usize,
+) -> Result<(Timing, Vec<f64>)> {
     let mut forces = vec![[0.0; 3]; frames[0].len()];
     // The first call sets the calculator up; the driver's first run does the
     // same work, and is timed, in its own first pass.
@@ -112,12 +134,83 @@ fn time_library(method: Method, frames: &[Structure], passes: usize) -> Result<(
         wall: wall.elapsed().as_secs_f64() / count as f64,
         cpu: (process_cpu_seconds()? - cpu) / count as f64,
     };
-    ensure!(
-        xtb.setups() == 1,
-        "the calculator was set up {} times",
-        xtb.setups()
-    );
     Ok((timing, energies))
+}
+
+/// `target/release/curvhop`, built first so that it is this source's.
+fn curvhop_program() -> Result<std::path::PathBuf> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = std::process::Command::new(cargo)
+        .args([
+            "build",
+            "--release",
+            "--quiet",
+            "-p",
+            "cli",
+            "--bin",
+            "curvhop",
+        ])
+        .current_dir(project_root())
+        .status()
+        .context("running cargo build --release -p cli")?;
+    ensure!(status.success(), "cargo build --release -p cli failed");
+    Ok(project_root()
+        .join("target")
+        .join("release")
+        .join("curvhop"))
+}
+
+/// Gradients per second in-process and in a worker process (wall clock:
+/// the worker's CPU time is not this process's), and the overhead per gradient.
+fn worker_overhead(method: Method, label: &str, passes: usize) -> Result<Vec<Row>> {
+    let molecule = read_molecule("retinoic_acid")?;
+    let frames = rattled_frames(&molecule);
+    let (in_process, expected) = time_library(method, &frames, passes)?;
+    let config = PotentialConfig::Xtb(XtbOptions {
+        isolate: false,
+        ..XtbOptions::new(method)
+    });
+    let worker = WorkerPotential::new(
+        WorkerCommand::curvhop(curvhop_program()?),
+        &config,
+        &molecule,
+    )?;
+    let (isolated, energies) = time_model(&worker, &frames, passes)?;
+    // GFN-FF agrees to the last bit; xTB's SCF starts from the density the
+    // previous pass left, and the two timings run different numbers of passes.
+    for (a, b) in energies.iter().zip(&expected) {
+        ensure!(
+            (a - b).abs() <= 1e-6,
+            "{label}: worker energy {a} Eh differs from in-process {b} Eh"
+        );
+    }
+    let case = format!("retinoic acid (50 atoms), {label}, wall clock, isolation");
+    Ok(vec![
+        Row {
+            case: case.clone(),
+            code: "curvhop, libxtb in-process (isolate = false)".into(),
+            value: 1.0 / in_process.wall,
+            unit: "gradients/s".into(),
+        },
+        Row {
+            case: case.clone(),
+            code: "curvhop, libxtb in a worker process (isolate = true)".into(),
+            value: 1.0 / isolated.wall,
+            unit: "gradients/s".into(),
+        },
+        Row {
+            case: case.clone(),
+            code: "worker overhead per gradient".into(),
+            value: 1e6 * (isolated.wall - in_process.wall),
+            unit: "µs".into(),
+        },
+        Row {
+            case,
+            code: "worker overhead".into(),
+            value: 100.0 * (isolated.wall - in_process.wall) / in_process.wall,
+            unit: "%".into(),
+        },
+    ])
 }
 
 /// Time library and program for one method; return the rows.
@@ -188,13 +281,15 @@ fn compare(method: Method, label: &str, flags: &str, passes: usize) -> Result<Ve
 
 /// The `xtb` group: GFN-FF and GFN2-xTB.
 pub fn run() -> Result<Vec<Row>> {
-    // GFN-FF's setup writes gfnff_topo and gfnff_adjacency into the working
-    // directory: keep them out of the source tree.
+    // The peer's xtb runs write into the working directory: keep them out
+    // of the source tree (curvhop's own setups use a private directory).
     let previous = std::env::current_dir()?;
     let scratch = project_root().join("target").join("bench");
     std::fs::create_dir_all(&scratch)?;
     std::env::set_current_dir(&scratch)?;
-    let rows = compare(Method::GfnFf, "GFN-FF", "--gfnff", 5).and_then(|mut rows| {
+    let rows = worker_overhead(Method::GfnFf, "GFN-FF", 5).and_then(|mut rows| {
+        rows.extend(worker_overhead(Method::Gfn2, "GFN2-xTB", 3)?);
+        rows.extend(compare(Method::GfnFf, "GFN-FF", "--gfnff", 5)?);
         rows.extend(compare(Method::Gfn2, "GFN2-xTB", "--gfn 2", 3)?);
         Ok(rows)
     });

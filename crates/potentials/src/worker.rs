@@ -122,15 +122,29 @@ struct Worker {
 impl Worker {
     /// End the worker (if it still runs) and give how it ended.
     fn reap(&mut self) -> io::Result<ExitStatus> {
+        // A worker whose pipe closed is exiting: give it a moment, so that
+        // its own status (a signal, an exit code) is what is reported.
+        for _ in 0..400 {
+            if let Some(status) = self.child.try_wait()? {
+                return Ok(status);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
         // Killing a process that already exited does not change its status.
         let _ = self.child.kill();
         self.child.wait()
+    }
+
+    /// End a worker that is not needed any more, at once.
+    fn end(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
     }
 }
 
 impl Drop for Worker {
     fn drop(&mut self) {
-        let _ = self.reap();
+        self.end();
         let _ = std::fs::remove_dir_all(&self.scratch);
     }
 }
@@ -285,11 +299,15 @@ impl WorkerPotential {
             error.kind(),
             io::ErrorKind::UnexpectedEof | io::ErrorKind::BrokenPipe
         );
-        let status = match worker.reap() {
-            Ok(status) if pipe => describe(status),
+        let status = if pipe {
+            match worker.reap() {
+                Ok(status) => describe(status),
+                Err(wait) => format!("lost ({error}; waiting for it: {wait})"),
+            }
+        } else {
             // A worker that sent garbage was alive: say so, and that it was ended.
-            Ok(_) => format!("ended by curvhop after an unreadable reply ({error})"),
-            Err(wait) => format!("lost ({error}; waiting for it: {wait})"),
+            worker.end();
+            format!("ended by curvhop after an unreadable reply ({error})")
         };
         let last = last_words(&worker.scratch.join(STDERR_FILE));
         PotentialError::WorkerDied {
@@ -650,8 +668,12 @@ fn crash_unless_marked(marker: Option<&Path>) {
         let _ = std::fs::write(marker, b"worker crashed here\n");
     }
     eprintln!("{SEGV_VARIABLE}: raising SIGSEGV");
-    // SAFETY: raise has no preconditions; SIGSEGV's default action ends the process.
+    // Rust's runtime handles SIGSEGV (to report stack overflows) and returns
+    // from a signal it did not cause, so restore the default action first.
+    // SAFETY: signal and raise have no preconditions; SIGSEGV's default
+    // action ends the process.
     unsafe {
+        libc::signal(libc::SIGSEGV, libc::SIG_DFL);
         libc::raise(libc::SIGSEGV);
     }
 }
