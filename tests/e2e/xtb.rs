@@ -532,3 +532,41 @@ fn consecutive_worker_deaths_stop_a_resumable_search() {
     );
     let _ = std::fs::remove_dir_all(&directory);
 }
+
+/// Issue 16: on this input libxtb 6.5.1's GFN-FF uses uninitialised atom
+/// indices (`abhgfnff_eg3`, a carbonyl oxygen whose carbon has no other
+/// neighbour) and corrupts its heap. Computed in a worker, that is an
+/// error naming the worker's death, never a crash of curvhop itself.
+#[test]
+fn a_libxtb_crash_is_an_error_not_a_crash_of_curvhop() {
+    use std::os::unix::process::ExitStatusExt;
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let file = data("co_water_hbond.extxyz");
+    let output = curvhop_in(
+        &directory,
+        &[
+            "energy",
+            file.to_str().unwrap_or_default(),
+            "--potential",
+            "xtb:gfnff",
+        ],
+        &[],
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.signal(), None, "curvhop died: {stderr}");
+    // Uninitialised memory decides whether libxtb dies; when it does, the
+    // error says how.
+    if !output.status.success() {
+        assert_eq!(output.status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains("xtb:gfnff")
+                && stderr.contains("worker process")
+                && stderr.contains("signal"),
+            "{stderr}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&directory);
+}

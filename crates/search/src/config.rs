@@ -12,6 +12,7 @@
 //! temperature = 300.0              # K; or kT = 0.8 in the model's energy unit
 //! acceptance = "lowest"            # against the lowest minimum (the seed's rule) or "current"
 //! walkers = 1
+//! max_worker_deaths = 5            # stop after the model's worker died in 5 steps in a row
 //!
 //! [relax]                          # search::relax::RelaxOptions
 //! fmax = 0.025

@@ -322,6 +322,9 @@ pub struct Progress<'a> {
 }
 
 /// Relax `start` with `potential` until the largest free-atom force norm is below `options.fmax`.
+///
+/// Tells the model first ([`Potential::begin_relaxation`]), so that a model
+/// with state keeps it fixed for this relaxation (xtb's GFN-FF topology).
 pub fn relax(
     potential: &dyn Potential,
     start: &Structure,
