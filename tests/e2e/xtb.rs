@@ -570,3 +570,46 @@ fn a_libxtb_crash_is_an_error_not_a_crash_of_curvhop() {
     }
     let _ = std::fs::remove_dir_all(&directory);
 }
+
+/// Two walkers each compute on a worker of their own, in parallel: the
+/// search gives the same steps as with libxtb in-process.
+#[test]
+fn two_walkers_with_workers_give_the_in_process_steps() {
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let isolated = glycine_search(&directory, 6, "walkers = 2");
+    let text = std::fs::read_to_string(&isolated).unwrap_or_default();
+    let in_process = directory.join("in_process.toml");
+    let changed = text.replace("method = \"gfnff\"", "method = \"gfnff\"\nisolate = false");
+    assert_ne!(changed, text);
+    if let Err(error) = std::fs::write(&in_process, changed) {
+        panic!("{}: {error}", in_process.display());
+    }
+    for (config, out) in [
+        (isolated.as_path(), "isolated"),
+        (in_process.as_path(), "in_process"),
+    ] {
+        let output = curvhop_in(
+            &directory,
+            &[
+                "search",
+                config.to_str().unwrap_or_default(),
+                "--out",
+                out,
+                "--quiet",
+            ],
+            &[],
+        );
+        assert!(
+            output.status.success(),
+            "{out}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    }
+    let isolated = step_lines(&directory.join("isolated"));
+    assert_eq!(isolated.len(), 7);
+    assert_eq!(isolated, step_lines(&directory.join("in_process")));
+    let _ = std::fs::remove_dir_all(&directory);
+}

@@ -31,17 +31,25 @@
 //! **Relaxations.** [`Potential::begin_relaxation`] is recorded per thread
 //! (as [`crate::xtb::Xtb`] does) and sent to the worker before the next
 //! evaluation of a relaxation the worker has not yet been told about, so a
-//! restarted worker, or one shared by walkers on several threads, always
-//! computes an evaluation within its own relaxation: with xtb, results do
-//! not depend on whether a worker was restarted in between.
+//! restarted worker always computes an evaluation within its own
+//! relaxation: with xtb, results do not depend on whether a worker was
+//! restarted in between.
 //!
 //! **Scratch.** Each worker runs in a private directory of its own
 //! (`$TMPDIR/curvhop-worker-PID-N`), where libxtb's setup files land and
 //! where its stderr is kept (`stderr.txt`, whose last lines a death
 //! reports); it is also the worker's `TMPDIR`, so an [`crate::xtb::Xtb`]
-//! in the worker makes its scratch directory there. The directory is removed when the worker is replaced or the
-//! model dropped. Calls on one [`WorkerPotential`] are serialized (one
-//! worker, one call at a time) — as libxtb serializes them in-process.
+//! in the worker makes its scratch directory there. The directory is
+//! removed when the worker ends.
+//!
+//! **One worker per thread.** Each thread that calls a [`WorkerPotential`]
+//! gets a worker of its own, started at its first call and ended with the
+//! thread (or when the model is dropped, for the thread that drops it).
+//! Walkers relaxing on their own threads therefore compute in parallel —
+//! in-process, libxtb serializes them — and each relaxation runs from
+//! start to end on one worker, so the numbers never depend on how the
+//! threads' calls interleave. The price is a worker start (loading libxtb)
+//! per thread: the search starts its walkers' threads anew in each round.
 //!
 //! **Test hook.** `CURVHOP_WORKER_SEGV_AT=N` makes a worker raise a real
 //! SIGSEGV at its N-th evaluation; `N:PATH` does so only while `PATH` does
@@ -50,14 +58,15 @@
 // Raising a real signal and keeping fd 1 for the protocol need libc.
 #![allow(unsafe_code)]
 
+use std::cell::RefCell;
+use std::collections::HashMap;
 use std::ffi::OsString;
 use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Read, Write};
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 use atoms::{Cell, Structure};
 use serde::{Deserialize, Serialize};
@@ -149,14 +158,23 @@ impl Drop for Worker {
     }
 }
 
-/// A model computed in a worker process (see the module docs).
+/// Ids of [`WorkerPotential`]s, unique in the process.
+static NEXT_MODEL: AtomicU64 = AtomicU64::new(1);
+
+thread_local! {
+    /// This thread's workers, by model id: each thread computes on a worker
+    /// of its own, which ends with the thread (see the module docs).
+    static WORKERS: RefCell<HashMap<u64, Worker>> = RefCell::new(HashMap::new());
+}
+
+/// A model computed in worker processes, one per calling thread (see the module docs).
 pub struct WorkerPotential {
+    id: u64,
     name: String,
     command: WorkerCommand,
     hello: Vec<u8>,
     atoms: usize,
     relaxations: RelaxationTracker,
-    worker: Mutex<Option<Worker>>,
     started: AtomicUsize,
 }
 
@@ -186,37 +204,30 @@ impl WorkerPotential {
             message: format!("cannot encode the worker's model: {error}"),
         })?;
         let mut model = Self {
+            id: NEXT_MODEL.fetch_add(1, Ordering::Relaxed),
             name: config.kind().to_string(),
             command,
             hello,
             atoms: reference.len(),
             relaxations: RelaxationTracker::new(),
-            worker: Mutex::new(None),
             started: AtomicUsize::new(0),
         };
+        // The first worker, started here so that build errors show at once,
+        // serves the constructing thread.
         let (worker, name) = model.start()?;
         model.name = name;
-        *model.worker.get_mut().unwrap_or_else(|p| p.into_inner()) = Some(worker);
+        WORKERS.with(|workers| workers.borrow_mut().insert(model.id, worker));
         Ok(model)
     }
 
-    /// How many workers have been started (1 + restarts after deaths).
+    /// How many workers have been started (one per calling thread, plus restarts after deaths).
     pub fn workers_started(&self) -> usize {
         self.started.load(Ordering::Relaxed)
     }
 
-    /// The running worker's process id, if one runs.
+    /// The process id of the calling thread's worker, if it has one running.
     pub fn worker_pid(&self) -> Option<u32> {
-        self.lock().as_ref().map(|w| w.child.id())
-    }
-
-    fn lock(&self) -> std::sync::MutexGuard<'_, Option<Worker>> {
-        // A panic mid-call leaves the pipes mid-message: drop that worker.
-        self.worker.lock().unwrap_or_else(|poisoned| {
-            let mut guard = poisoned.into_inner();
-            *guard = None;
-            guard
-        })
+        WORKERS.with(|workers| workers.borrow().get(&self.id).map(|w| w.child.id()))
     }
 
     fn engine_error(&self, message: String) -> PotentialError {
@@ -393,16 +404,14 @@ impl Potential for WorkerPotential {
             });
         }
         let relaxation = self.relaxations.current();
-        let mut guard = self.lock();
-        if guard.is_none() {
-            // The previous worker died: start another (lazily, here).
-            let (worker, _) = self.start()?;
-            *guard = Some(worker);
-        }
-        let Some(worker) = guard.as_mut() else {
-            return Err(self.engine_error("no worker".into()));
+        // Out of the map for the call, so that no borrow spans it; put back
+        // after a complete exchange only (a panic mid-call drops it).
+        let mut worker = match WORKERS.with(|workers| workers.borrow_mut().remove(&self.id)) {
+            Some(worker) => worker,
+            // This thread's first call, or its worker died: start one, here.
+            None => self.start()?.0,
         };
-        let exchanged = (|| -> io::Result<Result<f64, PotentialError>> {
+        let exchanged = (|worker: &mut Worker| -> io::Result<Result<f64, PotentialError>> {
             if let Some(r) = &relaxation
                 && worker.relaxation != Some(r.token)
             {
@@ -426,15 +435,21 @@ impl Potential for WorkerPotential {
                 FAILED => Ok(Err(read_error(&mut worker.output)?)),
                 other => Err(io::Error::other(format!("reply {other} to an evaluation"))),
             }
-        })();
+        })(&mut worker);
         match exchanged {
-            Ok(result) => result,
-            Err(error) => {
-                let died = self.death(worker, &error);
-                *guard = None;
-                Err(died)
+            Ok(result) => {
+                WORKERS.with(|workers| workers.borrow_mut().insert(self.id, worker));
+                result
             }
+            Err(error) => Err(self.death(&mut worker, &error)),
         }
+    }
+}
+
+impl Drop for WorkerPotential {
+    fn drop(&mut self) {
+        // This thread's worker ends now; other threads' end with them.
+        let _ = WORKERS.try_with(|workers| workers.borrow_mut().remove(&self.id));
     }
 }
 
