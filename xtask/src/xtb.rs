@@ -12,8 +12,10 @@
 //! The cost of isolation: the same frames through libxtb in this process
 //! and through a worker process of the curvhop program
 //! (`potentials::worker`, what `isolate = true` runs; the program is built
-//! with `cargo build --release -p cli` first). Their energies must agree
-//! to 1e-6 Hartree, or the group fails.
+//! with `cargo build --release -p cli` first), by wall clock and by CPU
+//! time (this process's plus the worker's), as medians over rounds that
+//! alternate the two, so that the shared machine's changing load falls on
+//! both alike. Their energies must agree to 1e-6 Hartree, or the group fails.
 
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -82,7 +84,12 @@ struct Timing {
 /// User + system CPU seconds of this process so far, from `/proc/self/stat`
 /// (in clock ticks of 1/100 s, Linux's fixed USER_HZ).
 fn process_cpu_seconds() -> Result<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat")?;
+    cpu_seconds_of("self")
+}
+
+/// User + system CPU seconds of process `pid` (`"self"` for this one) so far.
+fn cpu_seconds_of(pid: &str) -> Result<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
     let after_name = stat.rsplit_once(')').context("/proc/self/stat")?.1;
     let fields: Vec<&str> = after_name.split_whitespace().collect();
     // Fields 14 (utime) and 15 (stime) of proc(5); field 3 comes first here.
@@ -160,12 +167,52 @@ fn curvhop_program() -> Result<std::path::PathBuf> {
         .join("curvhop"))
 }
 
-/// Gradients per second in-process and in a worker process (wall clock:
-/// the worker's CPU time is not this process's), and the overhead per gradient.
-fn worker_overhead(method: Method, label: &str, passes: usize) -> Result<Vec<Row>> {
+/// Seconds per gradient (wall, CPU of this process plus process `worker`)
+/// over `repeats` passes through `frames`, and the last pass's energies (Eh).
+fn time_block(
+    model: &dyn Potential,
+    frames: &[Structure],
+    repeats: usize,
+    worker: Option<u32>,
+) -> Result<(Timing, Vec<f64>)> {
+    let cpu_now = || -> Result<f64> {
+        let worker = match worker {
+            Some(pid) => cpu_seconds_of(&pid.to_string())?,
+            None => 0.0,
+        };
+        Ok(process_cpu_seconds()? + worker)
+    };
+    let mut forces = vec![[0.0; 3]; frames[0].len()];
+    let mut energies = Vec::new();
+    let wall = Instant::now();
+    let cpu = cpu_now()?;
+    for _ in 0..repeats {
+        energies.clear();
+        for frame in frames {
+            energies.push(model.energy_forces(frame, &mut forces)? / HARTREE_IN_EV);
+        }
+    }
+    let count = (repeats * frames.len()) as f64;
+    let timing = Timing {
+        wall: wall.elapsed().as_secs_f64() / count,
+        cpu: (cpu_now()? - cpu) / count,
+    };
+    Ok((timing, energies))
+}
+
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// Gradients per second in-process and in a worker process, by wall clock
+/// and by CPU time (this process's plus the worker's), and the overhead per
+/// gradient: medians over `rounds` rounds that alternate the two, so that
+/// the machine's changing load falls on both alike.
+fn worker_overhead(method: Method, label: &str, repeats: usize, rounds: usize) -> Result<Vec<Row>> {
     let molecule = read_molecule("retinoic_acid")?;
     let frames = rattled_frames(&molecule);
-    let (in_process, expected) = time_library(method, &frames, passes)?;
+    let xtb = Xtb::with_method(method)?;
     let config = PotentialConfig::Xtb(XtbOptions {
         isolate: false,
         ..XtbOptions::new(method)
@@ -175,42 +222,90 @@ fn worker_overhead(method: Method, label: &str, passes: usize) -> Result<Vec<Row
         &config,
         &molecule,
     )?;
-    let (isolated, energies) = time_model(&worker, &frames, passes)?;
-    // GFN-FF agrees to the last bit; xTB's SCF starts from the density the
-    // previous pass left, and the two timings run different numbers of passes.
-    for (a, b) in energies.iter().zip(&expected) {
-        ensure!(
-            (a - b).abs() <= 1e-6,
-            "{label}: worker energy {a} Eh differs from in-process {b} Eh"
-        );
+    let pid = worker
+        .worker_pid()
+        .context("the worker potential has no worker on this thread")?;
+    // Set both up (the first call does) before timing.
+    time_block(&xtb, &frames, 1, None)?;
+    time_block(&worker, &frames, 1, Some(pid))?;
+    let mut samples: [Vec<f64>; 6] = Default::default();
+    for _ in 0..rounds {
+        let (in_process, expected) = time_block(&xtb, &frames, repeats, None)?;
+        let (isolated, energies) = time_block(&worker, &frames, repeats, Some(pid))?;
+        // GFN-FF agrees to the last bit; xTB's SCF starts from the density
+        // of the previous call, which is the same on both sides here.
+        for (a, b) in energies.iter().zip(&expected) {
+            ensure!(
+                (a - b).abs() <= 1e-6,
+                "{label}: worker energy {a} Eh differs from in-process {b} Eh"
+            );
+        }
+        for (k, value) in [
+            in_process.wall,
+            isolated.wall,
+            isolated.wall - in_process.wall,
+            in_process.cpu,
+            isolated.cpu,
+            isolated.cpu - in_process.cpu,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            samples[k].push(value);
+        }
     }
-    let case = format!("retinoic acid (50 atoms), {label}, wall clock, isolation");
-    Ok(vec![
-        Row {
+    let [
+        mut wall_in,
+        mut wall_iso,
+        mut wall_extra,
+        mut cpu_in,
+        mut cpu_iso,
+        mut cpu_extra,
+    ] = samples;
+    let mut rows = Vec::new();
+    for (clock, in_process, isolated, extra) in [
+        (
+            "wall clock",
+            median(&mut wall_in),
+            median(&mut wall_iso),
+            median(&mut wall_extra),
+        ),
+        (
+            "CPU time",
+            median(&mut cpu_in),
+            median(&mut cpu_iso),
+            median(&mut cpu_extra),
+        ),
+    ] {
+        let case = format!(
+            "retinoic acid (50 atoms), {label}, {clock}, isolation (medians of {rounds} alternating rounds)"
+        );
+        rows.push(Row {
             case: case.clone(),
             code: "curvhop, libxtb in-process (isolate = false)".into(),
-            value: 1.0 / in_process.wall,
+            value: 1.0 / in_process,
             unit: "gradients/s".into(),
-        },
-        Row {
+        });
+        rows.push(Row {
             case: case.clone(),
             code: "curvhop, libxtb in a worker process (isolate = true)".into(),
-            value: 1.0 / isolated.wall,
+            value: 1.0 / isolated,
             unit: "gradients/s".into(),
-        },
-        Row {
+        });
+        rows.push(Row {
             case: case.clone(),
             code: "worker overhead per gradient".into(),
-            value: 1e6 * (isolated.wall - in_process.wall),
+            value: 1e6 * extra,
             unit: "µs".into(),
-        },
-        Row {
+        });
+        rows.push(Row {
             case,
             code: "worker overhead".into(),
-            value: 100.0 * (isolated.wall - in_process.wall) / in_process.wall,
+            value: 100.0 * extra / in_process,
             unit: "%".into(),
-        },
-    ])
+        });
+    }
+    Ok(rows)
 }
 
 /// Time library and program for one method; return the rows.
@@ -287,8 +382,8 @@ pub fn run() -> Result<Vec<Row>> {
     let scratch = project_root().join("target").join("bench");
     std::fs::create_dir_all(&scratch)?;
     std::env::set_current_dir(&scratch)?;
-    let rows = worker_overhead(Method::GfnFf, "GFN-FF", 5).and_then(|mut rows| {
-        rows.extend(worker_overhead(Method::Gfn2, "GFN2-xTB", 3)?);
+    let rows = worker_overhead(Method::GfnFf, "GFN-FF", 50, 15).and_then(|mut rows| {
+        rows.extend(worker_overhead(Method::Gfn2, "GFN2-xTB", 1, 15)?);
         rows.extend(compare(Method::GfnFf, "GFN-FF", "--gfnff", 5)?);
         rows.extend(compare(Method::Gfn2, "GFN2-xTB", "--gfn 2", 3)?);
         Ok(rows)

@@ -239,7 +239,10 @@ impl WorkerPotential {
 
     /// Spawn a worker in a new scratch directory and say hello; the worker and the model's name.
     fn start(&self) -> Result<(Worker, String), PotentialError> {
-        let n = self.started.fetch_add(1, Ordering::Relaxed);
+        // Unique in the process: several models (composite parts) may run workers.
+        static DIRECTORIES: AtomicUsize = AtomicUsize::new(0);
+        self.started.fetch_add(1, Ordering::Relaxed);
+        let n = DIRECTORIES.fetch_add(1, Ordering::Relaxed);
         let scratch =
             std::env::temp_dir().join(format!("curvhop-worker-{}-{n}", std::process::id()));
         std::fs::create_dir_all(&scratch).map_err(|error| {
