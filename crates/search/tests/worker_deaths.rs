@@ -1,0 +1,169 @@
+//! The consecutive-death limit of `Search` (issue 16), with a model whose
+//! "worker" dies on chosen relaxations: the real worker and a real SIGSEGV
+//! are exercised end to end in `tests/e2e/xtb.rs`; here the counting.
+
+use std::collections::BTreeSet;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use atoms::Structure;
+use potentials::{LennardJones, Potential, PotentialError};
+use search::classify::Molecules;
+use search::moves::{CartesianMove, TrialMove};
+use search::store::DuplicateOptions;
+use search::{Acceptance, BasinSettings, Observer, ObserverError, Search, SearchError, StepRecord};
+
+/// Lennard-Jones whose worker "dies" at the first evaluation of the
+/// relaxations numbered in `deaths` (0 is the start's).
+struct Dying {
+    model: LennardJones,
+    deaths: BTreeSet<usize>,
+    relaxations: AtomicUsize,
+    dying: AtomicBool,
+}
+
+impl Dying {
+    fn new(deaths: &[usize]) -> Self {
+        Self {
+            model: LennardJones::default(),
+            deaths: deaths.iter().copied().collect(),
+            relaxations: AtomicUsize::new(0),
+            dying: AtomicBool::new(false),
+        }
+    }
+}
+
+impl Potential for Dying {
+    fn name(&self) -> &str {
+        "dying-lj"
+    }
+
+    fn begin_relaxation(&self, _start: &Structure) {
+        let index = self.relaxations.fetch_add(1, Ordering::SeqCst);
+        self.dying
+            .store(self.deaths.contains(&index), Ordering::SeqCst);
+    }
+
+    fn energy_forces(
+        &self,
+        structure: &Structure,
+        forces: &mut [[f64; 3]],
+    ) -> Result<f64, PotentialError> {
+        if self.dying.swap(false, Ordering::SeqCst) {
+            return Err(PotentialError::WorkerDied {
+                model: "dying-lj".into(),
+                pid: 1,
+                status: "killed by signal 11 (SIGSEGV)".into(),
+            });
+        }
+        self.model.energy_forces(structure, forces)
+    }
+}
+
+/// LJ7 near its minimum.
+fn cluster() -> Structure {
+    Structure::new(
+        vec![18; 7],
+        vec![
+            [0.0, 0.0, 0.0],
+            [1.1, 0.0, 0.0],
+            [0.55, 0.95, 0.0],
+            [0.55, 0.32, 0.9],
+            [-0.55, 0.95, 0.0],
+            [1.65, 0.95, 0.0],
+            [0.55, 0.32, -0.9],
+        ],
+    )
+}
+
+/// Counts what the observers see.
+#[derive(Default)]
+struct Seen {
+    errors: Vec<Option<String>>,
+    finished: usize,
+}
+
+impl Observer for Seen {
+    fn step(&mut self, record: &StepRecord, _search: &Search<'_>) -> Result<(), ObserverError> {
+        self.errors.push(record.error.clone());
+        Ok(())
+    }
+
+    fn finished(&mut self, _search: &Search<'_>) -> Result<(), ObserverError> {
+        self.finished += 1;
+        Ok(())
+    }
+}
+
+fn run(potential: &Dying, steps: u64, limit: u32) -> (Result<(), SearchError>, Seen, u64) {
+    let start = cluster();
+    let settings = BasinSettings {
+        steps,
+        kt: 0.8,
+        acceptance: Acceptance::Lowest,
+        walkers: 1,
+        dissociation_check: false,
+        accept_dissociated: true,
+        seed: 7,
+    };
+    let molecules = Molecules::detect(&start, 0.5).expect("molecules");
+    let mut search = Search::new(
+        potential,
+        start,
+        search::config::relax_defaults(),
+        molecules,
+        DuplicateOptions::default(),
+        settings,
+        serde_json::Value::Null,
+    )
+    .expect("search");
+    search.set_max_worker_deaths(limit);
+    let mut movers: Vec<Box<dyn TrialMove>> =
+        vec![Box::new(CartesianMove::new(0.3).expect("move"))];
+    let mut seen = Seen::default();
+    let result = {
+        let mut observers: Vec<&mut dyn Observer> = vec![&mut seen];
+        search.run(&mut movers, &mut observers, &AtomicBool::new(false))
+    };
+    let done = search.steps_done();
+    (result, seen, done)
+}
+
+fn died(error: &Option<String>) -> bool {
+    error
+        .as_deref()
+        .is_some_and(|e| e.contains("worker process") && e.contains("SIGSEGV"))
+}
+
+#[test]
+fn deaths_short_of_the_limit_fail_their_steps_and_the_search_finishes() {
+    // Relaxations 2 and 3 are steps 2 and 3; then one that lives; then 5.
+    let potential = Dying::new(&[2, 3, 5]);
+    let (result, seen, done) = run(&potential, 8, 3);
+    assert!(result.is_ok(), "{result:?}");
+    assert_eq!(done, 8);
+    let failed: Vec<usize> = (0..seen.errors.len())
+        .filter(|&k| died(&seen.errors[k]))
+        .collect();
+    assert_eq!(failed, vec![2, 3, 5]);
+    assert_eq!(seen.finished, 1);
+}
+
+#[test]
+fn the_limit_of_consecutive_deaths_stops_the_search_after_the_outputs() {
+    let potential = Dying::new(&[2, 3, 4, 5]);
+    let (result, seen, done) = run(&potential, 8, 3);
+    match result {
+        Err(SearchError::WorkerDeaths { count, limit, last }) => {
+            assert_eq!((count, limit), (3, 3));
+            assert!(last.contains("SIGSEGV"), "{last}");
+        }
+        other => panic!("expected WorkerDeaths, got {other:?}"),
+    }
+    assert_eq!(done, 4, "stopped after step 4, the third death in a row");
+    assert_eq!(seen.finished, 1, "outputs and checkpoint written first");
+    // Limit 0 never stops.
+    let potential = Dying::new(&[2, 3, 4, 5]);
+    let (result, _, done) = run(&potential, 8, 0);
+    assert!(result.is_ok(), "{result:?}");
+    assert_eq!(done, 8);
+}
