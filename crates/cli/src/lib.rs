@@ -18,6 +18,7 @@ pub mod plot;
 pub mod potential_args;
 pub mod relax;
 pub mod search;
+pub mod worker;
 
 /// Global structure search with curvilinear trial moves.
 #[derive(Debug, Parser)]
@@ -43,6 +44,9 @@ pub enum Command {
     Search(search::Args),
     /// Turn a search directory into report.md with SVG plots (unique minima, energies, sites).
     Analyze(analyze::Args),
+    /// Serve one energy model over stdin/stdout for a parent curvhop (`isolate = true`).
+    #[command(hide = true)]
+    Worker(worker::Args),
 }
 
 /// Parse `args` (program name first), run the subcommand and return the exit code.
@@ -73,6 +77,7 @@ where
         Command::Relax(args) => relax::run(args),
         Command::Search(args) => search::run(args),
         Command::Analyze(args) => analyze::run(args),
+        Command::Worker(args) => worker::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,6 +12,7 @@
 //! temperature = 300.0              # K; or kT = 0.8 in the model's energy unit
 //! acceptance = "lowest"            # against the lowest minimum (the seed's rule) or "current"
 //! walkers = 1
+//! max_worker_deaths = 5            # stop after the model's worker died in 5 steps in a row
 //!
 //! [relax]                          # search::relax::RelaxOptions
 //! fmax = 0.025
@@ -128,6 +129,9 @@ pub struct SearchOptions {
     pub bond_tolerance: f64,
     /// Seconds between checkpoints (also written at the end and on a clean stop).
     pub checkpoint_seconds: f64,
+    /// Stop (after writing the checkpoint) when the model's worker process
+    /// died in this many consecutive steps; 0: never stop for that.
+    pub max_worker_deaths: u32,
 }
 
 impl Default for SearchOptions {
@@ -144,6 +148,7 @@ impl Default for SearchOptions {
             molecules: None,
             bond_tolerance: 0.5,
             checkpoint_seconds: 10.0,
+            max_worker_deaths: crate::basin::DEFAULT_MAX_WORKER_DEATHS,
         }
     }
 }

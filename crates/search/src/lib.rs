@@ -23,5 +23,6 @@ pub use basin::{
 };
 pub use observe::{NoOutput, Observer, ObserverError};
 pub use relax::{
-    FireOptions, OptimizerKind, Progress, RelaxError, RelaxOptions, Relaxed, relax, relax_observed,
+    FireOptions, OptimizerKind, Progress, RelaxError, RelaxOptions, Relaxed, relax, relax_further,
+    relax_observed,
 };

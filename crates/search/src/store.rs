@@ -878,7 +878,7 @@ pub fn relax_polished(
         fmax: polish_fmax,
         ..options.clone()
     };
-    let polished = relax(potential, &relaxed.structure, &polish)?;
+    let polished = crate::relax::relax_further(potential, &relaxed.structure, &polish)?;
     let (steps, evaluations) = (
         relaxed.steps + polished.steps,
         relaxed.evaluations + polished.evaluations,

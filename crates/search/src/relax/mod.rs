@@ -323,6 +323,9 @@ pub struct Progress<'a> {
 }
 
 /// Relax `start` with `potential` until the largest free-atom force norm is below `options.fmax`.
+///
+/// Tells the model first ([`Potential::begin_relaxation`]), so that a model
+/// with state keeps it fixed for this relaxation (xtb's GFN-FF topology).
 pub fn relax(
     potential: &dyn Potential,
     start: &Structure,
@@ -338,8 +341,33 @@ pub fn relax_observed(
     options: &RelaxOptions,
     observer: &mut dyn FnMut(&Progress<'_>),
 ) -> Result<Relaxed, RelaxError> {
+    // Models with state (xtb's GFN-FF topology) keep it fixed from here to the end.
     options.validate()?;
     start.validate()?;
+    potential.begin_relaxation(start);
+    relax_from(potential, start, options, observer)
+}
+
+/// Relax on from `start`, the end of a relaxation just made with the same
+/// model, as part of that relaxation: the model is not told that a new one
+/// begins, so a stateful model keeps its state (the polish of a minimum sees
+/// the same GFN-FF topology as the relaxation that found it).
+pub fn relax_further(
+    potential: &dyn Potential,
+    start: &Structure,
+    options: &RelaxOptions,
+) -> Result<Relaxed, RelaxError> {
+    options.validate()?;
+    start.validate()?;
+    relax_from(potential, start, options, &mut |_| {})
+}
+
+fn relax_from(
+    potential: &dyn Potential,
+    start: &Structure,
+    options: &RelaxOptions,
+    observer: &mut dyn FnMut(&Progress<'_>),
+) -> Result<Relaxed, RelaxError> {
     let mut objective = Objective::new(potential, start);
     let mut point = objective.start_point()?;
     let start_energy = point.energy;
