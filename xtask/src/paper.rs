@@ -704,14 +704,16 @@ fn ch4_sites(finished: &Finished, sites: &SurfaceSites) -> Vec<([f64; 2], SiteKi
     out
 }
 
-/// Intact, CH3 + H, other: the fragments of every relaxed minimum.
-fn ch4_products(finished: &Finished) -> [f64; 3] {
-    let mut counts = [0.0; 3];
+/// Per step: relaxed intact, relaxed to CH3 + H, relaxed to other
+/// fragments, or rejected before relaxation (a dissociated trial).
+fn ch4_products(finished: &Finished) -> [f64; 4] {
+    let mut counts = [0.0; 4];
     for record in finished.records.iter().filter(|r| r.step > 0) {
         match record.intact {
             Some(true) => counts[0] += 1.0,
             Some(false) if record.fragments.iter().any(|f| f == "CH3") => counts[1] += 1.0,
             Some(false) => counts[2] += 1.0,
+            None if record.rejected_before_relax => counts[3] += 1.0,
             None => {}
         }
     }
@@ -820,8 +822,8 @@ fn curves_plot(title: &str, series: &[(String, Vec<(f64, f64)>)]) -> String {
     svg.finish()
 }
 
-/// Stacked bars of intact / CH3 + H / other per method: the paper's fig-stacked.
-fn stacked_plot(bars: &[(String, [f64; 3])]) -> String {
+/// Stacked bars of intact / CH3 + H / other / rejected per method: the paper's fig-stacked.
+fn stacked_plot(bars: &[(String, [f64; 4])]) -> String {
     let mut svg = Svg::new(640.0, 400.0);
     let ymax = bars
         .iter()
@@ -838,8 +840,8 @@ fn stacked_plot(bars: &[(String, [f64; 3])]) -> String {
     frame.axes(
         &mut svg,
         "",
-        "relaxed minima (mean per run)",
-        "CH4/Ag(111): products of the relaxations",
+        "steps (mean per run)",
+        "CH4/Ag(111): what the steps gave",
     );
     for (k, (name, counts)) in bars.iter().enumerate() {
         let x0 = frame.px(k as f64 + 0.2);
@@ -852,10 +854,18 @@ fn stacked_plot(bars: &[(String, [f64; 3])]) -> String {
         }
         svg.text(x0 + w / 2.0, 340.0, "middle", 11.0, name);
     }
-    for (j, name) in ["intact", "CH3 + H", "other"].iter().enumerate() {
+    for (j, name) in [
+        "relaxed, intact",
+        "relaxed, CH3 + H",
+        "relaxed, other",
+        "rejected before relaxation",
+    ]
+    .iter()
+    .enumerate()
+    {
         let y = 56.0 + 18.0 * j as f64;
-        svg.rect(520.0, y - 9.0, 14.0, 10.0, COLOURS[j]);
-        svg.text(540.0, y, "start", 12.0, name);
+        svg.rect(440.0, y - 9.0, 14.0, 10.0, COLOURS[j]);
+        svg.text(460.0, y, "start", 12.0, name);
     }
     svg.finish()
 }
@@ -867,14 +877,23 @@ fn site_histograms(sites: &SurfaceSites, panels: &[(String, Vec<[f64; 2]>)]) -> 
     let [a, b] = sites.primitive;
     let panel_width = 300.0;
     let mut svg = Svg::new(panel_width * panels.len().max(1) as f64 + 20.0, 330.0);
-    let scale = 220.0 / (a[0] + b[0]).abs().max(a[1] + b[1]).max(1e-9);
+    let corners = [[0.0, 0.0], a, [a[0] + b[0], a[1] + b[1]], b];
+    let low = |k: usize| corners.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min);
+    let high = |k: usize| {
+        corners
+            .iter()
+            .map(|c| c[k])
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let (x0, y0) = (low(0), low(1));
+    let scale = 240.0 / (high(0) - x0).max(high(1) - y0).max(1e-9);
     for (k, (name, points)) in panels.iter().enumerate() {
         let ox = 30.0 + panel_width * k as f64;
         let oy = 290.0;
         let map = |u: f64, v: f64| {
             let x = u * a[0] + v * b[0];
             let y = u * a[1] + v * b[1];
-            (ox + scale * x, oy - scale * y)
+            (ox + scale * (x - x0), oy - scale * (y - y0))
         };
         let mut grid = [[0usize; BINS]; BINS];
         for p in points {
@@ -901,7 +920,7 @@ fn site_histograms(sites: &SurfaceSites, panels: &[(String, Vec<[f64; 2]>)]) -> 
                 } else {
                     format!(
                         "fill:#3b6fb6;fill-opacity:{:.3}",
-                        0.15 + 0.85 * count as f64 / most
+                        0.15 + 0.85 * (count as f64 / most).sqrt()
                     )
                 };
                 svg.polygon(&corners, &format!("{shade};stroke:none"));
@@ -921,10 +940,10 @@ fn site_histograms(sites: &SurfaceSites, panels: &[(String, Vec<[f64; 2]>)]) -> 
             svg.circle(x, y, 4.0, style);
         }
         svg.text(
-            ox + 110.0,
+            ox + 130.0,
             24.0,
             "middle",
-            13.0,
+            12.0,
             &format!("{name} ({} intact relaxations)", points.len()),
         );
     }
@@ -1032,6 +1051,12 @@ pub fn run(args: &[String]) -> Result<()> {
     );
     run_all(&curvhop, engine, &runs, options.jobs)?;
     let run_seconds = began.elapsed().as_secs_f64();
+    // The searches' own wall time, also for runs reused from an earlier invocation.
+    let search_seconds: f64 = runs
+        .iter()
+        .filter_map(|run| read_run(&run.dir.join("out")).ok())
+        .filter_map(|f| f.summary["wall_seconds"].as_f64())
+        .sum();
 
     std::fs::create_dir_all(&options.out)
         .with_context(|| format!("creating {}", options.out.display()))?;
@@ -1086,7 +1111,8 @@ pub fn run(args: &[String]) -> Result<()> {
              for CC at dr 0.70, so the start is not counted), with the fraction of steps \
              that dissociated (rejected before relaxation or relaxed to a dissociated \
              minimum), revisits of the start, steps whose move was redrawn, failed steps \
-             and mean optimizer steps per relaxation.\n\n\
+             and mean optimizer steps per relaxation (the polish to `[duplicates] \
+             polish_fmax` included).\n\n\
              | method | dr | paper | curvhop | dissociated | start revisits | redrawn | failed | relax steps |\n\
              | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
         );
@@ -1315,10 +1341,10 @@ pub fn run(args: &[String]) -> Result<()> {
                 mean(&agg["mean_relax_steps"]),
                 cell_text(&agg["failed_steps"], 1),
             );
-            let mut products = [0.0; 3];
+            let mut products = [0.0; 4];
             for f in finished {
                 let p = ch4_products(f);
-                for k in 0..3 {
+                for k in 0..4 {
                     products[k] += p[k] / per;
                 }
             }
@@ -1333,7 +1359,7 @@ pub fn run(args: &[String]) -> Result<()> {
                 "steps": steps,
                 "unique_intact_minima": stats(&unique),
                 "sites_per_run": kinds.iter().map(|k| (k.name(), site_counts.get(k).copied().unwrap_or(0.0) / per)).collect::<BTreeMap<_, _>>(),
-                "products_per_run": {"intact": products[0], "CH3 + H": products[1], "other": products[2]},
+                "products_per_run": {"intact": products[0], "CH3 + H": products[1], "other": products[2], "rejected_before_relax": products[3]},
                 "curvhop": agg,
             }));
         }
@@ -1424,10 +1450,27 @@ pub fn run(args: &[String]) -> Result<()> {
                     claim: "constrained CDIC relaxations of CH4 on Ag(111) are shorter than CC ones (paper: 267–309 against 528 BFGS steps)",
                     verdict: verdict(worst < cc_steps, best > cc_steps),
                     numbers: format!(
-                        "mean optimizer steps per relaxation (L-BFGS): CC {cc_steps:.0}, constr. CDIC {best:.0}–{worst:.0}"
+                        "mean optimizer steps per relaxation (L-BFGS, the polish to \
+                         [duplicates] polish_fmax included): CC {cc_steps:.0}, constr. CDIC \
+                         {best:.0}–{worst:.0}"
                     ),
                 });
             }
+        }
+        let (cc_total, cc_found_total) = cc_found
+            .iter()
+            .fold((0, 0), |(n, f), (cn, cf)| (n + cn, f + cf));
+        if !cc_found.is_empty() {
+            claims.push(Claim {
+                claim: "every CH4/Ag(111) minimum that CC moves find is also found by a CDIC run",
+                verdict: verdict(cc_found_total == cc_total, cc_found_total * 2 < cc_total),
+                numbers: format!(
+                    "{cc_found_total} of the {cc_total} CC minima (all seeds) also found by a CDIC \
+                     run of the same seed; combined over the four methods {:.1} unique intact \
+                     minima per seed (paper: 20)",
+                    mean(&stats(&combined_counts))
+                ),
+            });
         }
         results.insert(
             "ch4".into(),
@@ -1443,11 +1486,21 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         report.push('\n');
     }
+    if options.out.join("NOTES.md").exists() {
+        let _ = writeln!(
+            report,
+            "Notes on the committed run, where the engine explains a difference: [NOTES.md](NOTES.md).\n"
+        );
+    }
     let total = began.elapsed().as_secs_f64();
     let _ = writeln!(
         report,
-        "Time: {total:.0} s in all ({run_seconds:.0} s of searches, {} at a time, on a machine \
-         with {} cores; runs reused from an earlier invocation count as nothing).",
+        "Time: the {} searches took {search_seconds:.0} s of wall time one by one ({:.0} s \
+         with {} at a time on this machine's {} cores); this invocation took {total:.0} s \
+         ({run_seconds:.0} s running searches; runs whose config was unchanged since an \
+         earlier invocation were reused).",
+        runs.len(),
+        search_seconds / options.jobs as f64,
         options.jobs,
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
@@ -1465,6 +1518,7 @@ pub fn run(args: &[String]) -> Result<()> {
     results.insert("quick".into(), json!(options.quick));
     results.insert("command".into(), json!(command));
     results.insert("seconds".into(), json!(total));
+    results.insert("search_seconds".into(), json!(search_seconds));
     let name = if engine == Engine::Embedded {
         "README.md".to_string()
     } else {
