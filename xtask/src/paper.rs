@@ -1152,12 +1152,21 @@ pub fn run(args: &[String]) -> Result<()> {
         };
         if let Some(cc70) = find("CC", 0.70) {
             let fraction = mean(&cc70["curvhop"]["dissociated_fraction"]);
+            let failed = mean(&cc70["curvhop"]["failed_steps"]) / gas_steps as f64;
             claims.push(Claim {
                 claim: "CC moves tear retinoic acid apart at dr ≥ 0.70 (Table I: no intact minimum)",
-                verdict: verdict(fraction > 0.5, fraction < 0.2),
+                // Steps that failed say nothing either way; with many of
+                // them the fraction that dissociated is no verdict.
+                verdict: if failed > 0.1 {
+                    "not decided"
+                } else {
+                    verdict(fraction > 0.5, fraction < 0.2)
+                },
                 numbers: format!(
-                    "CC dr 0.70: {:.0} % of the steps dissociated, {:.1} unique intact minima",
+                    "CC dr 0.70: {:.0} % of the steps dissociated, {:.0} % failed, {:.1} unique \
+                     intact minima",
                     100.0 * fraction,
+                    100.0 * failed,
                     unique(Some(cc70))
                 ),
             });
@@ -1486,7 +1495,7 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         report.push('\n');
     }
-    if options.out.join("NOTES.md").exists() {
+    if !options.quick && options.out.join("NOTES.md").exists() {
         let _ = writeln!(
             report,
             "Notes on the committed run, where the engine explains a difference: [NOTES.md](NOTES.md).\n"
