@@ -22,15 +22,20 @@ fn repo_file(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
 }
 
-/// An LJ38 search config in `dir` (structure copied beside it).
+/// An LJ38 search config in `dir` (structure copied beside it), checkpoints every 0.05 s.
 fn lj38_config(dir: &Path, steps: u64) -> PathBuf {
+    lj38_config_committing(dir, steps, "checkpoint_seconds = 0.05")
+}
+
+/// An LJ38 search config in `dir` with `commit` (group-commit keys) in `[search]`.
+fn lj38_config_committing(dir: &Path, steps: u64, commit: &str) -> PathBuf {
     let structure = repo_file("examples/lj38_random.extxyz");
     if let Err(e) = std::fs::copy(&structure, dir.join("lj38.extxyz")) {
         panic!("{}: {e}", structure.display());
     }
     let config = dir.join("run.toml");
     let text = format!(
-        "structure = \"lj38.extxyz\"\nseed = 3\n[potential]\nkind = \"lj\"\n[search]\nsteps = {steps}\nkT = 0.8\nwalkers = 2\ncheckpoint_seconds = 0.05\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.4\n"
+        "structure = \"lj38.extxyz\"\nseed = 3\n[potential]\nkind = \"lj\"\n[search]\nsteps = {steps}\nkT = 0.8\nwalkers = 2\n{commit}\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.4\n"
     );
     if let Err(e) = std::fs::write(&config, text) {
         panic!("{e}");
@@ -442,5 +447,91 @@ fn resume_with_redrawn_curvilinear_moves_gives_the_uninterrupted_outputs() {
         summary["redrawn_moves"].as_u64().is_some_and(|n| n > 0),
         "{summary}"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The number of complete lines in `path` (0 when it does not exist).
+fn line_count(path: &Path) -> u64 {
+    std::fs::read(path).map_or(0, |b| b.iter().filter(|&&c| c == b'\n').count() as u64)
+}
+
+/// A run committing every 40 steps (never by time) is killed between two
+/// commits: the log holds no line beyond the last commit but those of a
+/// commit under way, and the resumed run recomputes the lost steps into the
+/// uninterrupted run's files.
+#[test]
+fn resume_after_sigkill_between_group_commits_gives_the_uninterrupted_outputs() {
+    let dir = scratch("group");
+    let (steps, every) = (600, 40);
+    let commit = format!("checkpoint_seconds = 1000.0\ncheckpoint_steps = {every}");
+    let config = lj38_config_committing(&dir, steps, &commit);
+    let c = config.to_str().unwrap_or("");
+    let whole = dir.join("whole");
+    let killed = dir.join("killed");
+    run_ok(&[
+        "search",
+        c,
+        "--out",
+        whole.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_curvhop-under-test"))
+        .args([
+            "search",
+            c,
+            "--out",
+            killed.to_str().unwrap_or(""),
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    // Wait for the third commit, then kill while the next group is computed.
+    let started = Instant::now();
+    loop {
+        let done = std::fs::read_to_string(killed.join("checkpoint.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["steps_done"].as_u64())
+            .unwrap_or(0);
+        if done >= 2 * every {
+            break;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "search did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    std::thread::sleep(Duration::from_millis(20));
+    child.kill().unwrap_or_else(|e| panic!("{e}")); // SIGKILL on Unix
+    let _ = child.wait();
+    let checkpoint = json(&read(&killed.join("checkpoint.json")));
+    let done = checkpoint["steps_done"].as_u64().unwrap_or(steps);
+    assert!(
+        done < steps,
+        "the run finished before the kill; nothing was tested"
+    );
+    assert_eq!(done % every, 0, "commits come every {every} steps");
+    let lines = line_count(&killed.join("steps.jsonl"));
+    // The start's line plus one per committed step; a kill between syncing
+    // the log and renaming the checkpoint leaves one group more.
+    assert!(
+        lines == done + 1 || lines == done + 1 + every,
+        "{lines} lines in steps.jsonl for {done} committed steps"
+    );
+    eprintln!("killed with {done} committed steps of {steps}, {lines} lines logged");
+
+    run_ok(&[
+        "search",
+        c,
+        "--out",
+        killed.to_str().unwrap_or(""),
+        "--resume",
+        "--quiet",
+    ]);
+    assert_same_outputs(&whole, &killed);
     let _ = std::fs::remove_dir_all(&dir);
 }

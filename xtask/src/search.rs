@@ -55,7 +55,11 @@ fn one_search(start: &atoms::Structure, with_files: bool) -> Result<(f64, f64, f
     if with_files {
         let dir = std::env::temp_dir().join(format!("curvhop-bench-search-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let mut directory = RunDirectory::open(&dir, false, 10.0)?;
+        let mut directory = RunDirectory::open(
+            &dir,
+            false,
+            search::config::SearchOptions::default().group_commit(),
+        )?;
         let mut observers: Vec<&mut dyn Observer> = vec![&mut directory];
         search.run(&mut movers, &mut observers, &never)?;
         let _ = std::fs::remove_dir_all(&dir);

@@ -3,6 +3,7 @@
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -59,7 +60,13 @@ fn build_movers(
 /// The progress bar on stderr: step, acceptance, unique minima, lowest energy, ETA.
 struct Progress {
     bar: ProgressBar,
+    /// When the message was last rebuilt.
+    refreshed: Option<Instant>,
 }
+
+/// Least time between two rebuilds of the message: the summary it shows
+/// walks all minima, and the terminal is not redrawn more often anyway.
+const MESSAGE_INTERVAL: Duration = Duration::from_millis(200);
 
 impl Progress {
     fn new(total: u64) -> Self {
@@ -69,7 +76,10 @@ impl Progress {
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar());
         bar.set_style(style);
-        Self { bar }
+        Self {
+            bar,
+            refreshed: None,
+        }
     }
 }
 
@@ -81,8 +91,15 @@ impl Observer for Progress {
     }
 
     fn step(&mut self, _record: &StepRecord, search: &Search<'_>) -> Result<(), ObserverError> {
-        let summary = search.summary();
         self.bar.set_position(search.steps_done());
+        if self
+            .refreshed
+            .is_some_and(|t| t.elapsed() < MESSAGE_INTERVAL)
+        {
+            return Ok(());
+        }
+        self.refreshed = Some(Instant::now());
+        let summary = search.summary();
         self.bar.set_message(format!(
             "accepted {:.0} %  {} minima  lowest {:.6}",
             100.0 * summary.acceptance_ratio,
@@ -103,12 +120,24 @@ impl Observer for Progress {
     }
 }
 
+/// Keys of `[search]` that may change between a run and its resumption:
+/// they change neither results nor the random streams.
+const FREE_ON_RESUME: [&str; 3] = ["steps", "checkpoint_seconds", "checkpoint_steps"];
+
+/// `context` without the keys that may change on resume (also in checkpoints
+/// written before a key existed).
+fn comparable(mut context: serde_json::Value) -> serde_json::Value {
+    if let Some(search) = context.get_mut("search").and_then(|s| s.as_object_mut()) {
+        for key in FREE_ON_RESUME {
+            search.remove(key);
+        }
+    }
+    context
+}
+
 /// The resolved config, less what may change between a run and its resumption.
 fn context(config: &Config) -> Result<serde_json::Value> {
-    let mut config = config.clone();
-    config.search.steps = 0;
-    config.search.checkpoint_seconds = 0.0;
-    Ok(serde_json::to_value(&config)?)
+    Ok(comparable(serde_json::to_value(config)?))
 }
 
 /// The keys where two contexts differ, e.g. `search.kT`.
@@ -180,7 +209,12 @@ pub fn run(args: Args) -> Result<()> {
     let mut search = if args.resume {
         let checkpoint = read_checkpoint(&out)?;
         let mut changed = Vec::new();
-        differences(&checkpoint.context, &context, "", &mut changed);
+        differences(
+            &comparable(checkpoint.context.clone()),
+            &context,
+            "",
+            &mut changed,
+        );
         if !changed.is_empty() {
             bail!(
                 "{}: the config differs from the one {} was started with, at {} (only steps may change on --resume)",
@@ -208,7 +242,7 @@ pub fn run(args: Args) -> Result<()> {
             context,
         )?
     };
-    let mut directory = RunDirectory::open(&out, args.resume, s.checkpoint_seconds)?;
+    let mut directory = RunDirectory::open(&out, args.resume, s.group_commit())?;
     let show = !args.quiet && std::io::stderr().is_terminal();
     let mut progress = Progress::new(config.search.steps);
     let stop = AtomicBool::new(false);

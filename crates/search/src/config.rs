@@ -127,8 +127,12 @@ pub struct SearchOptions {
     pub molecules: Option<Vec<Selection>>,
     /// Bonds: closer than the sum of covalent radii plus this (Å; the seed's 0.5).
     pub bond_tolerance: f64,
-    /// Seconds between checkpoints (also written at the end and on a clean stop).
+    /// Group commit: longest time in seconds between two checkpoints, each
+    /// also syncing the buffered steps log (also at the end and on a clean
+    /// stop); a crash costs at most this much of the run, recomputed on resume.
     pub checkpoint_seconds: f64,
+    /// Group commit: most steps between two checkpoints.
+    pub checkpoint_steps: u64,
 }
 
 impl Default for SearchOptions {
@@ -148,6 +152,7 @@ impl Default for SearchOptions {
             molecules: None,
             bond_tolerance: 0.5,
             checkpoint_seconds: 10.0,
+            checkpoint_steps: 10_000,
         }
     }
 }
@@ -156,6 +161,14 @@ impl SearchOptions {
     /// k_B·T in the model's energy unit: `kT` if given, else k_B × temperature (eV).
     pub fn kt(&self) -> f64 {
         self.kt.unwrap_or(BOLTZMANN_EV_PER_K * self.temperature)
+    }
+
+    /// When steps and checkpoint are made durable together.
+    pub fn group_commit(&self) -> crate::output::GroupCommit {
+        crate::output::GroupCommit {
+            seconds: self.checkpoint_seconds,
+            steps: self.checkpoint_steps,
+        }
     }
 
     /// The duplicate-detection settings.
@@ -368,6 +381,14 @@ impl Config {
                 "walkers",
                 s.walkers.to_string(),
                 "an integer from 1 to 1024",
+            ));
+        }
+        if s.checkpoint_steps == 0 {
+            return Err(invalid(
+                "search",
+                "checkpoint_steps",
+                s.checkpoint_steps.to_string(),
+                "an integer ≥ 1",
             ));
         }
         let positive = [

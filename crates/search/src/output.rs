@@ -3,9 +3,12 @@
 //!
 //! Every file but the steps log is replaced atomically (temporary file,
 //! fsync, rename), so a kill at any instant leaves the previous complete
-//! version. The steps log is appended and fsynced line by line; a resumed run
-//! first cuts it back to the lines the checkpoint covers, so a kill between a
-//! line and the next checkpoint never duplicates a step.
+//! version. Durability is by group commit ([`GroupCommit`]): the steps log
+//! is buffered and, every so many steps or seconds, appended and synced
+//! together with a new checkpoint (the log first, the checkpoint last). A
+//! kill loses at most the steps since the last commit; a resumed run first
+//! cuts the log back to the lines the checkpoint covers and recomputes the
+//! lost steps identically from the seed, so it never duplicates a step.
 //!
 //! Timing fields, which differ between two runs of the same search:
 //! `seconds` in `steps.jsonl`, `wall_seconds` in `summary.json` and
@@ -84,36 +87,54 @@ pub fn read_checkpoint(directory: &Path) -> Result<Checkpoint, OutputError> {
     })
 }
 
+/// When the buffered steps are made durable together with a checkpoint:
+/// after `steps` steps or `seconds` seconds since the last commit, whichever
+/// comes first (checked after every round), and at the end of the run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroupCommit {
+    /// Longest time between two commits in seconds (what a crash can cost at most, recomputed).
+    pub seconds: f64,
+    /// Most steps between two commits.
+    pub steps: u64,
+}
+
+/// Buffered step lines beyond this many bytes are written to the log (not
+/// synced) before the next commit, so a long interval does not hold them all
+/// in memory; a resume cuts unsynced lines back like any others.
+const LOG_BUFFER_BYTES: usize = 1 << 20;
+
 /// Writes the search directory as the search goes.
 pub struct RunDirectory {
     directory: PathBuf,
+    steps_path: PathBuf,
     resume: bool,
-    checkpoint_seconds: f64,
+    commit: GroupCommit,
     steps: Option<File>,
-    last_checkpoint: Instant,
-    new_since_checkpoint: bool,
+    /// Step lines not yet written to the log.
+    pending: Vec<u8>,
+    /// Steps logged since the last commit.
+    uncommitted: u64,
+    last_commit: Instant,
 }
 
 impl RunDirectory {
     /// A new search directory (must not hold a checkpoint), or an existing
-    /// one to continue when `resume` is set. Checkpoints are written every
-    /// `checkpoint_seconds`, soon after a new minimum, and at the end.
-    pub fn open(
-        directory: &Path,
-        resume: bool,
-        checkpoint_seconds: f64,
-    ) -> Result<Self, OutputError> {
+    /// one to continue when `resume` is set. Steps and checkpoint are
+    /// committed as `commit` says and at the end.
+    pub fn open(directory: &Path, resume: bool, commit: GroupCommit) -> Result<Self, OutputError> {
         if !resume && directory.join(CHECKPOINT_FILE).exists() {
             return Err(OutputError::Occupied(directory.to_path_buf()));
         }
         std::fs::create_dir_all(directory).map_err(io_error(directory))?;
         Ok(Self {
             directory: directory.to_path_buf(),
+            steps_path: directory.join(STEPS_FILE),
             resume,
-            checkpoint_seconds,
+            commit,
             steps: None,
-            last_checkpoint: Instant::now(),
-            new_since_checkpoint: false,
+            pending: Vec::with_capacity(64 * 1024),
+            uncommitted: 0,
+            last_commit: Instant::now(),
         })
     }
 
@@ -124,7 +145,7 @@ impl RunDirectory {
 
     /// Cut the steps log back to its first `lines` lines and open it for appending.
     fn open_log(&mut self, lines: u64) -> Result<(), OutputError> {
-        let path = self.directory.join(STEPS_FILE);
+        let path = self.steps_path.clone();
         if !self.resume {
             let file = File::create(&path).map_err(io_error(&path))?;
             self.steps = Some(file);
@@ -167,8 +188,27 @@ impl RunDirectory {
         Ok(())
     }
 
-    /// Write minima, summary and checkpoint (in that order: the checkpoint last).
+    /// Append the buffered step lines to the log (without syncing).
+    fn write_pending(&mut self) -> Result<(), OutputError> {
+        let path = &self.steps_path;
+        let Some(file) = self.steps.as_mut() else {
+            return Err(OutputError::Io {
+                path: path.clone(),
+                source: io::Error::other("steps log not open"),
+            });
+        };
+        file.write_all(&self.pending).map_err(io_error(path))?;
+        self.pending.clear();
+        Ok(())
+    }
+
+    /// A group commit: the buffered steps appended and synced, then minima,
+    /// summary and checkpoint (in that order: the checkpoint last).
     pub fn write_all(&mut self, search: &Search<'_>) -> Result<(), OutputError> {
+        self.write_pending()?;
+        if let Some(file) = self.steps.as_ref() {
+            file.sync_data().map_err(io_error(&self.steps_path))?;
+        }
         write_minima(&self.directory.join(MINIMA_FILE), search)?;
         let summary = serde_json::to_string_pretty(&search.summary()).unwrap_or_default() + "\n";
         let path = self.directory.join(SUMMARY_FILE);
@@ -176,8 +216,8 @@ impl RunDirectory {
         let checkpoint = serde_json::to_string(&search.checkpoint()).unwrap_or_default() + "\n";
         let path = self.directory.join(CHECKPOINT_FILE);
         write_atomic(&path, checkpoint.as_bytes()).map_err(io_error(&path))?;
-        self.last_checkpoint = Instant::now();
-        self.new_since_checkpoint = false;
+        self.last_commit = Instant::now();
+        self.uncommitted = 0;
         Ok(())
     }
 }
@@ -233,28 +273,19 @@ impl Observer for RunDirectory {
     }
 
     fn step(&mut self, record: &StepRecord, _search: &Search<'_>) -> Result<(), ObserverError> {
-        let path = self.directory.join(STEPS_FILE);
-        let Some(file) = self.steps.as_mut() else {
-            return Err(boxed(OutputError::Io {
-                path,
-                source: io::Error::other("steps log not open"),
-            }));
-        };
-        let mut line = serde_json::to_string(record)?;
-        line.push('\n');
-        file.write_all(line.as_bytes())
-            .and_then(|()| file.sync_data())
-            .map_err(io_error(&path))
-            .map_err(boxed)?;
-        self.new_since_checkpoint |= record.new_minimum;
+        serde_json::to_writer(&mut self.pending, record)?;
+        self.pending.push(b'\n');
+        self.uncommitted += 1;
+        if self.pending.len() >= LOG_BUFFER_BYTES {
+            self.write_pending().map_err(boxed)?;
+        }
         Ok(())
     }
 
     fn round(&mut self, search: &Search<'_>) -> Result<(), ObserverError> {
-        let since = self.last_checkpoint.elapsed().as_secs_f64();
         if search.steps_done() == 0
-            || since >= self.checkpoint_seconds
-            || (self.new_since_checkpoint && since >= 1.0)
+            || self.uncommitted >= self.commit.steps
+            || self.last_commit.elapsed().as_secs_f64() >= self.commit.seconds
         {
             self.write_all(search).map_err(boxed)?;
         }

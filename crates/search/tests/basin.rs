@@ -149,8 +149,10 @@ impl Observer for Recorder {
 fn outcome(search: &Search<'_>) -> String {
     let mut checkpoint = search.checkpoint();
     checkpoint.elapsed_seconds = 0.0;
+    checkpoint.totals.move_seconds = 0.0;
     let mut summary = search.summary();
     summary.wall_seconds = 0.0;
+    summary.move_seconds = 0.0;
     format!(
         "{}\n{}",
         serde_json::to_string(&checkpoint).unwrap_or_default(),
@@ -163,6 +165,7 @@ fn untimed(records: &[StepRecord]) -> Vec<StepRecord> {
         .iter()
         .map(|r| StepRecord {
             seconds: 0.0,
+            move_seconds: 0.0,
             ..r.clone()
         })
         .collect()
