@@ -2,7 +2,7 @@
 
 use atoms::Structure;
 
-use crate::pair::{self, DIRECT_LOOP_LIMIT, PairFunction};
+use crate::pair::{self, DIRECT_LOOP_LIMIT, LANES, PairFunction};
 use crate::{Potential, PotentialError};
 
 /// Lennard-Jones: V(r) = 4ε[(σ/r)¹² − (σ/r)⁶], summed over all pairs.
@@ -121,6 +121,19 @@ impl PairFunction for LennardJonesFunction {
         let energy = self.four_epsilon * (s12 - s6) - self.shift;
         // dV/dr = −(4ε/r)(12 s¹² − 6 s⁶); divided by r once more.
         let gradient_over_r = -self.four_epsilon * (12.0 * s12 - 6.0 * s6) * inverse_r2;
+        (energy, gradient_over_r)
+    }
+
+    #[inline(always)]
+    fn evaluate_lanes(&self, r2: [f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
+        let inverse_r2: [f64; LANES] = std::array::from_fn(|l| 1.0 / r2[l]);
+        let s2: [f64; LANES] = std::array::from_fn(|l| self.sigma2 * inverse_r2[l]);
+        let s6: [f64; LANES] = std::array::from_fn(|l| s2[l] * s2[l] * s2[l]);
+        let s12: [f64; LANES] = std::array::from_fn(|l| s6[l] * s6[l]);
+        let energy = std::array::from_fn(|l| self.four_epsilon * (s12[l] - s6[l]) - self.shift);
+        let gradient_over_r = std::array::from_fn(|l| {
+            -self.four_epsilon * (12.0 * s12[l] - 6.0 * s6[l]) * inverse_r2[l]
+        });
         (energy, gradient_over_r)
     }
 }

@@ -21,6 +21,108 @@ pub const DIRECT_LOOP_LIMIT: usize = 150;
 
 thread_local! {
     static NEIGHBOURS: RefCell<VerletList> = RefCell::new(VerletList::default());
+    static DIRECT: RefCell<Columns> = RefCell::new(Columns::default());
+}
+
+/// Pairs the direct loop handles side by side. The partial sums are kept per
+/// lane and added in a fixed order at the end, so the result does not depend
+/// on the instruction set the loop is compiled for (SSE2 or AVX: the same
+/// additions in the same order, no fused multiply-add).
+pub(crate) const LANES: usize = 4;
+
+/// Positions and forces as columns (x, y, z apart), so that the inner loop
+/// over j reads and writes contiguous memory and vectorizes.
+#[derive(Default)]
+struct Columns {
+    x: [Vec<f64>; 3],
+    f: [Vec<f64>; 3],
+}
+
+/// `LANES` values from a slice of exactly that length.
+#[inline(always)]
+fn lanes(values: &[f64]) -> [f64; LANES] {
+    std::array::from_fn(|l| values[l])
+}
+
+/// The direct double loop with forces: energy returned, forces (eV/Å) into `forces`.
+fn direct_with_forces<F: PairFunction>(
+    function: &F,
+    positions: &[[f64; 3]],
+    cutoff2: f64,
+    forces: &mut [[f64; 3]],
+    columns: &mut Columns,
+) -> f64 {
+    let n = positions.len();
+    for k in 0..3 {
+        columns.x[k].clear();
+        columns.x[k].extend(positions.iter().map(|p| p[k]));
+        columns.f[k].clear();
+        columns.f[k].resize(n, 0.0);
+    }
+    let [x, y, z] = &columns.x;
+    let [fx, fy, fz] = &mut columns.f;
+    let mut energy = [0.0; LANES];
+    for i in 0..n {
+        let (xi, yi, zi) = (x[i], y[i], z[i]);
+        let mut fi = [[0.0; LANES]; 3];
+        let start = i + 1;
+        let whole = start + (n - start) / LANES * LANES;
+        for j0 in (start..whole).step_by(LANES) {
+            let j = j0..j0 + LANES;
+            let (xj, yj, zj) = (
+                lanes(&x[j.clone()]),
+                lanes(&y[j.clone()]),
+                lanes(&z[j.clone()]),
+            );
+            let d: [[f64; LANES]; 3] = [
+                std::array::from_fn(|l| xj[l] - xi),
+                std::array::from_fn(|l| yj[l] - yi),
+                std::array::from_fn(|l| zj[l] - zi),
+            ];
+            let r2: [f64; LANES] =
+                std::array::from_fn(|l| d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l]);
+            let (mut e, mut g) = function.evaluate_lanes(r2);
+            for l in 0..LANES {
+                // A select, not a branch: the lanes stay in step.
+                let inside = r2[l] < cutoff2;
+                e[l] = if inside { e[l] } else { 0.0 };
+                g[l] = if inside { g[l] } else { 0.0 };
+            }
+            for l in 0..LANES {
+                energy[l] += e[l];
+            }
+            // F_i = (dE/dr)/r · (r_j − r_i); F_j the opposite.
+            for (k, column) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
+                let fj = &mut column[j.clone()];
+                for l in 0..LANES {
+                    fi[k][l] += g[l] * d[k][l];
+                    fj[l] -= g[l] * d[k][l];
+                }
+            }
+        }
+        for j in whole..n {
+            let lane = j - whole;
+            let d = [x[j] - xi, y[j] - yi, z[j] - zi];
+            let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            if r2 >= cutoff2 {
+                continue;
+            }
+            let (e, g) = function.evaluate(r2);
+            energy[lane] += e;
+            for (k, column) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
+                fi[k][lane] += g * d[k];
+                column[j] -= g * d[k];
+            }
+        }
+        let f = [&mut *fx, &mut *fy, &mut *fz];
+        for (k, column) in f.into_iter().enumerate() {
+            column[i] += (fi[k][0] + fi[k][1]) + (fi[k][2] + fi[k][3]);
+        }
+    }
+    for (i, force) in forces.iter_mut().enumerate() {
+        *force = [fx[i], fy[i], fz[i]];
+    }
+    (energy[0] + energy[1]) + (energy[2] + energy[3])
 }
 
 /// A radial pair function.
@@ -28,6 +130,20 @@ pub(crate) trait PairFunction {
     /// Energy and (dE/dr)/r at squared distance `r2` (both already shifted by
     /// the cutoff shift if there is one).
     fn evaluate(&self, r2: f64) -> (f64, f64);
+
+    /// [`PairFunction::evaluate`] on `LANES` squared distances at once; a
+    /// function overrides it with operation-by-operation array code, which
+    /// the compiler turns into vector instructions (lane by lane, the same
+    /// arithmetic as `evaluate`).
+    #[inline(always)]
+    fn evaluate_lanes(&self, r2: [f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
+        let mut e = [0.0; LANES];
+        let mut g = [0.0; LANES];
+        for l in 0..LANES {
+            (e[l], g[l]) = self.evaluate(r2[l]);
+        }
+        (e, g)
+    }
 }
 
 /// How the pair sum is done for one structure.
@@ -89,28 +205,15 @@ pub(crate) fn pair_sum<F: PairFunction>(
             let n = positions.len();
             match forces.as_deref_mut() {
                 Some(forces) => {
-                    for i in 0..n {
-                        let pi = positions[i];
-                        let mut fi = [0.0; 3];
-                        for j in i + 1..n {
-                            let pj = positions[j];
-                            let d = [pj[0] - pi[0], pj[1] - pi[1], pj[2] - pi[2]];
-                            let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                            if r2 >= cutoff2 {
-                                continue;
-                            }
-                            let (e, g) = function.evaluate(r2);
-                            energy += e;
-                            // F_i = (dE/dr)/r · (r_j − r_i); F_j the opposite.
-                            for k in 0..3 {
-                                fi[k] += g * d[k];
-                                forces[j][k] -= g * d[k];
-                            }
-                        }
-                        for k in 0..3 {
-                            forces[i][k] += fi[k];
-                        }
-                    }
+                    energy = DIRECT.with(|cell| {
+                        direct_with_forces(
+                            function,
+                            positions,
+                            cutoff2,
+                            forces,
+                            &mut cell.borrow_mut(),
+                        )
+                    });
                 }
                 None => {
                     for i in 0..n {

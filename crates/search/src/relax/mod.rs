@@ -529,8 +529,24 @@ fn largest_atom_norm(v: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// aᵀb with four partial sums, added in a fixed order at the end: one
+/// running sum makes every addition wait for the previous one, four let the
+/// compiler use vector instructions (with the same result on any of them).
+#[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut sums = [0.0; 4];
+    let whole = n / 4 * 4;
+    for (x, y) in a[..whole].chunks_exact(4).zip(b[..whole].chunks_exact(4)) {
+        for l in 0..4 {
+            sums[l] += x[l] * y[l];
+        }
+    }
+    for (l, (x, y)) in a[whole..].iter().zip(&b[whole..]).enumerate() {
+        sums[l] += x * y;
+    }
+    (sums[0] + sums[1]) + (sums[2] + sums[3])
 }
 
 #[cfg(test)]
