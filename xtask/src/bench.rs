@@ -108,7 +108,7 @@ pub fn project_root() -> PathBuf {
 }
 
 /// The Python of the peers' virtualenv (`target/peers-venv`), created and
-/// filled with ASE, scipy and geomeTRIC on first use.
+/// filled with ASE, scipy, geomeTRIC and pele from PyPI on first use.
 pub fn peer_python() -> Result<PathBuf> {
     let venv = project_root().join("target").join("peers-venv");
     let python = venv.join("bin").join("python");
@@ -116,7 +116,7 @@ pub fn peer_python() -> Result<PathBuf> {
         run_checked(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
     }
     let probe = Command::new(&python)
-        .args(["-c", "import ase, scipy, geometric"])
+        .args(["-c", "import ase, scipy, geometric, pele"])
         .output()?;
     if !probe.status.success() {
         run_checked(Command::new(&python).args([
@@ -127,6 +127,7 @@ pub fn peer_python() -> Result<PathBuf> {
             "ase",
             "scipy",
             "geometric",
+            "pele",
         ]))?;
     }
     Ok(python)
