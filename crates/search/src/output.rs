@@ -20,10 +20,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use atoms::InfoValue;
-use atoms::io::{write_atomic, write_file_atomic};
+use atoms::io::{to_extxyz_string, write_atomic, write_file_atomic};
 
 use crate::basin::{Checkpoint, Search, StepRecord};
 use crate::observe::{Observer, ObserverError};
+use crate::store::Minimum;
 
 /// The file names inside a search directory.
 pub const STEPS_FILE: &str = "steps.jsonl";
@@ -115,6 +116,7 @@ pub struct RunDirectory {
     /// Steps logged since the last commit.
     uncommitted: u64,
     last_commit: Instant,
+    frames: FrameCache,
 }
 
 impl RunDirectory {
@@ -135,6 +137,7 @@ impl RunDirectory {
             pending: Vec::with_capacity(64 * 1024),
             uncommitted: 0,
             last_commit: Instant::now(),
+            frames: FrameCache::default(),
         })
     }
 
@@ -209,7 +212,8 @@ impl RunDirectory {
         if let Some(file) = self.steps.as_ref() {
             file.sync_data().map_err(io_error(&self.steps_path))?;
         }
-        write_minima(&self.directory.join(MINIMA_FILE), search)?;
+        self.frames
+            .write(&self.directory.join(MINIMA_FILE), search)?;
         let summary = serde_json::to_string_pretty(&search.summary()).unwrap_or_default() + "\n";
         let path = self.directory.join(SUMMARY_FILE);
         write_atomic(&path, summary.as_bytes()).map_err(io_error(&path))?;
@@ -222,6 +226,32 @@ impl RunDirectory {
     }
 }
 
+/// A stored minimum as the frame `minima.extxyz` shows: its structure with
+/// energy, id, first step, walker, visits, intact flag and fragments in the
+/// comment line.
+fn minimum_frame(m: &Minimum) -> atoms::Structure {
+    let mut s = m.structure.clone();
+    s.arrays.clear();
+    s.info.clear();
+    s.info.insert("energy".into(), InfoValue::Real(m.energy));
+    s.info.insert("minimum".into(), InfoValue::Int(m.id as i64));
+    s.info
+        .insert("first_step".into(), InfoValue::Int(m.first_step as i64));
+    s.info
+        .insert("walker".into(), InfoValue::Int(m.first_walker as i64));
+    s.info
+        .insert("visits".into(), InfoValue::Int(m.visits as i64));
+    s.info
+        .insert("intact".into(), InfoValue::Bool(m.classification.intact));
+    if !m.classification.fragments.is_empty() {
+        s.info.insert(
+            "fragments".into(),
+            InfoValue::Str(m.classification.fragments_text()),
+        );
+    }
+    s
+}
+
 /// The unique minima, lowest first, as extended XYZ with energy, id, first
 /// step, visits, intact flag and fragments in each comment line.
 pub fn write_minima(path: &Path, search: &Search<'_>) -> Result<(), OutputError> {
@@ -231,30 +261,63 @@ pub fn write_minima(path: &Path, search: &Search<'_>) -> Result<(), OutputError>
     let frames: Vec<atoms::Structure> = store
         .lowest_first()
         .into_iter()
-        .map(|m| {
-            let mut s = m.structure.clone();
-            s.arrays.clear();
-            s.info.clear();
-            s.info.insert("energy".into(), InfoValue::Real(m.energy));
-            s.info.insert("minimum".into(), InfoValue::Int(m.id as i64));
-            s.info
-                .insert("first_step".into(), InfoValue::Int(m.first_step as i64));
-            s.info
-                .insert("walker".into(), InfoValue::Int(m.first_walker as i64));
-            s.info
-                .insert("visits".into(), InfoValue::Int(m.visits as i64));
-            s.info
-                .insert("intact".into(), InfoValue::Bool(m.classification.intact));
-            if !m.classification.fragments.is_empty() {
-                s.info.insert(
-                    "fragments".into(),
-                    InfoValue::Str(m.classification.fragments_text()),
-                );
-            }
-            s
-        })
+        .map(minimum_frame)
         .collect();
     write_file_atomic(path, &frames).map_err(io_error(path))
+}
+
+/// What a cached frame of `minima.extxyz` was formatted from: a stored
+/// minimum changes only by its visit count, but energy and intact flag are
+/// compared too, so a store that rewrote a minimum would not be shown stale.
+#[derive(Clone, Copy, PartialEq)]
+struct FrameKey {
+    visits: u64,
+    energy_bits: u64,
+    intact: bool,
+}
+
+impl FrameKey {
+    fn of(m: &Minimum) -> Self {
+        Self {
+            visits: m.visits,
+            energy_bits: m.energy.to_bits(),
+            intact: m.classification.intact,
+        }
+    }
+}
+
+/// Each minimum's extended-XYZ text by id, kept between commits: formatting
+/// the numbers is most of a commit's cost, and between two commits only new
+/// and revisited minima change, so a commit formats only those (the file is
+/// the same bytes as [`write_minima`] writes).
+#[derive(Default)]
+struct FrameCache {
+    frames: Vec<Option<(FrameKey, String)>>,
+}
+
+impl FrameCache {
+    fn write(&mut self, path: &Path, search: &Search<'_>) -> Result<(), OutputError> {
+        let Some(store) = search.store() else {
+            return Ok(());
+        };
+        let minima = store.minima();
+        self.frames.resize(minima.len(), None);
+        for (m, slot) in minima.iter().zip(self.frames.iter_mut()) {
+            let key = FrameKey::of(m);
+            if slot.as_ref().is_none_or(|(k, _)| *k != key) {
+                let text = to_extxyz_string(std::slice::from_ref(&minimum_frame(m)))
+                    .map_err(io_error(path))?;
+                *slot = Some((key, text));
+            }
+        }
+        let mut text = String::new();
+        for m in store.lowest_first() {
+            if let Some(Some((_, frame))) = self.frames.get(m.id) {
+                text.push_str(frame);
+            }
+        }
+        write_atomic(path, text.as_bytes()).map_err(io_error(path))
+    }
 }
 
 fn boxed(error: OutputError) -> ObserverError {
