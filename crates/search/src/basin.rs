@@ -675,13 +675,14 @@ impl<'p> Search<'p> {
         let mut record = StepRecord {
             step,
             walker: outcome.walker,
-            move_kind: outcome.move_kind.clone(),
+            // Moved, not cloned: the outcome is consumed here.
+            move_kind: std::mem::take(&mut outcome.move_kind),
             trial_energy: None,
             accepted: false,
             intact: None,
             dissociated: outcome.rejected_before_relax,
             rejected_before_relax: outcome.rejected_before_relax,
-            fragments: outcome.early_fragments.clone(),
+            fragments: std::mem::take(&mut outcome.early_fragments),
             draws: outcome.draws,
             shortened: outcome.shortened,
             broken_bonds: outcome.broken_bonds,
@@ -718,10 +719,16 @@ impl<'p> Search<'p> {
         }
         // The Metropolis draw is always made, so the stream does not depend on the branch.
         let draw: f64 = outcome.rng.random();
-        match (&outcome.relaxed, &outcome.classification, &outcome.error) {
+        match (
+            outcome.relaxed.take(),
+            &outcome.classification,
+            &outcome.error,
+        ) {
             (Some((structure, energy, true)), Some(classification), None) => {
+                // The relaxed structure is moved into the walker on acceptance, not cloned.
+                let energy = &energy;
                 let visit =
-                    store.record(structure, *energy, classification, step, outcome.walker)?;
+                    store.record(&structure, *energy, classification, step, outcome.walker)?;
                 record.trial_energy = Some(*energy);
                 record.intact = Some(classification.intact);
                 record.dissociated = !classification.intact;
@@ -743,7 +750,7 @@ impl<'p> Search<'p> {
                     *energy <= reference || draw < (-(energy - reference) / settings.kt).exp();
                 if acceptable && metropolis {
                     record.accepted = true;
-                    walker.current = structure.clone();
+                    walker.current = structure;
                     walker.current_energy = *energy;
                     walker.current_id = visit.id;
                     walker.accepted += 1;
@@ -759,7 +766,7 @@ impl<'p> Search<'p> {
                     totals.failed += 1;
                 }
                 if let Some((_, energy, _)) = relaxed {
-                    record.trial_energy = Some(*energy);
+                    record.trial_energy = Some(energy);
                 }
             }
         }
