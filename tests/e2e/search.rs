@@ -462,7 +462,8 @@ fn line_count(path: &Path) -> u64 {
 #[test]
 fn resume_after_sigkill_between_group_commits_gives_the_uninterrupted_outputs() {
     let dir = scratch("group");
-    let (steps, every) = (600, 40);
+    // Enough steps that a loaded machine cannot finish the run before the kill.
+    let (steps, every) = (1500, 40);
     let commit = format!("checkpoint_seconds = 1000.0\ncheckpoint_steps = {every}");
     let config = lj38_config_committing(&dir, steps, &commit);
     let c = config.to_str().unwrap_or("");
