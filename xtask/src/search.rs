@@ -193,9 +193,24 @@ fn lj_search(
     walkers: usize,
     extra: Option<&mut dyn Observer>,
 ) -> Result<Measured> {
+    lj_search_with(start, steps, fmax, walkers, None, extra)
+}
+
+/// [`lj_search`] with L-BFGS keeping `memory` pairs instead of the default.
+fn lj_search_with(
+    start: &Structure,
+    steps: u64,
+    fmax: f64,
+    walkers: usize,
+    memory: Option<usize>,
+    extra: Option<&mut dyn Observer>,
+) -> Result<Measured> {
     let lj = LennardJones::default();
     let mut relax = search::config::relax_defaults();
     relax.fmax = fmax;
+    if let Some(memory) = memory {
+        relax.memory = memory;
+    }
     let settings = BasinSettings {
         steps,
         kt: KT,
@@ -304,6 +319,8 @@ fn against_pele(rows: &mut Vec<Row>) -> Result<()> {
         );
         let one = lj_search(&start, PELE_STEPS, PELE_FMAX, 1, None)?;
         let two = lj_search(&start, PELE_STEPS, PELE_FMAX, 2, None)?;
+        // pele's L-BFGS keeps 4 pairs, curvhop's 20 by default.
+        let m4 = lj_search_with(&start, PELE_STEPS, PELE_FMAX, 1, Some(4), None)?;
         let (code, pele_rate, pele_lowest, pele_relax) = pele_search(&path, PELE_STEPS)?;
         let rate = PELE_STEPS as f64 / one.seconds;
         let rate2 = PELE_STEPS as f64 / two.seconds;
@@ -330,6 +347,18 @@ fn against_pele(rows: &mut Vec<Row>) -> Result<()> {
             rate2,
             "steps/s",
         ));
+        let rate_m4 = PELE_STEPS as f64 / m4.seconds;
+        rows.push(row(
+            &case,
+            format!(
+                "curvhop, 1 walker, on disk, [relax] memory = 4 (lowest {:.6}, {}; {:.1} L-BFGS steps/BH step)",
+                m4.lowest,
+                found(n, m4.lowest),
+                m4.relax_steps
+            ),
+            rate_m4,
+            "steps/s",
+        ));
         rows.push(row(
             &case,
             format!(
@@ -349,6 +378,12 @@ fn against_pele(rows: &mut Vec<Row>) -> Result<()> {
             &case,
             "ratio curvhop 2 walkers / pele".into(),
             rate2 / pele_rate,
+            "×",
+        ));
+        rows.push(row(
+            &case,
+            "ratio curvhop 1 walker, memory 4 / pele".into(),
+            rate_m4 / pele_rate,
             "×",
         ));
         rows.push(row(
