@@ -353,7 +353,7 @@ fn glycine_search(directory: &Path, steps: u64, extra_search: &str) -> PathBuf {
     let config = directory.join("run.toml");
     let text = format!(
         "structure = \"glycine.extxyz\"\nseed = 1\n[potential]\nkind = \"xtb\"\n\
-         method = \"gfnff\"\n[search]\nsteps = {steps}\ntemperature = 1.0\ncheckpoint_seconds = 0.05\n\
+         method = \"gfnff\"\n[search]\nsteps = {steps}\ntemperature = 0.001\ncheckpoint_seconds = 0.05\n\
          {extra_search}\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
     );
     if let Err(error) = std::fs::write(&config, text) {

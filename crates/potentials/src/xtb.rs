@@ -34,8 +34,10 @@
 //! - the atoms change (number, order or elements), or the periodicity;
 //! - a call belongs to another relaxation than the one the calculator was
 //!   set up for ([`Potential::begin_relaxation`], which the local
-//!   optimizers of `search::relax` call at their start). The calculator is
-//!   then set up *at that relaxation's start structure* and moved to the
+//!   optimizers of `search::relax` call at their start, and the basin-hopping
+//!   step calls with the minimum its trial was displaced from, so that
+//!   GFN-FF's topology is the intact molecule's, not a torn trial's). The
+//!   calculator is then set up *at that structure* and moved to the
 //!   call's positions, so within one relaxation GFN-FF's topology is the
 //!   start's and never changes (a relaxation sees one smooth energy
 //!   surface, whatever bonds break on the way), and every relaxation's

@@ -28,7 +28,10 @@ use crate::moves::TrialMove;
 use crate::observe::{Observer, ObserverError};
 use crate::relax::{RelaxError, RelaxOptions};
 use crate::rng::step_rng;
-use crate::store::{Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError, relax_polished};
+use crate::store::{
+    Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError, relax_polished,
+    relax_polished_begun,
+};
 
 /// Why a search cannot go on.
 #[derive(Debug, thiserror::Error)]
@@ -391,7 +394,11 @@ impl Shared<'_> {
                     outcome.rejected_before_relax = true;
                     outcome.early_fragments = c.fragments.clone();
                 } else if outcome.error.is_none() {
-                    match relax_polished(
+                    // A stateful model (xtb's GFN-FF topology) is set up at
+                    // the minimum the trial was displaced from: the intact
+                    // molecule its topology is meant for, not a torn trial.
+                    self.potential.begin_relaxation(&walker.current);
+                    match relax_polished_begun(
                         self.potential,
                         &trial.structure,
                         self.relax,

@@ -77,7 +77,7 @@ use potentials::Potential;
 
 use crate::classify::{self, Classification, ClassifyError, Molecules};
 use crate::geometry::{self, IDENTITY, Lattice, apply, assignment, best_rotation, dot, norm, sub};
-use crate::relax::{RelaxError, RelaxOptions, Relaxed, relax};
+use crate::relax::{RelaxError, RelaxOptions, Relaxed};
 
 /// Default `energy_tolerance` (eV, or ε).
 pub const DEFAULT_ENERGY_TOLERANCE: f64 = 1e-3;
@@ -870,7 +870,20 @@ pub fn relax_polished(
     options: &RelaxOptions,
     polish_fmax: f64,
 ) -> Result<Relaxed, RelaxError> {
-    let relaxed = relax(potential, structure, options)?;
+    potential.begin_relaxation(structure);
+    relax_polished_begun(potential, structure, options, polish_fmax)
+}
+
+/// [`relax_polished`] as part of a relaxation the caller has begun
+/// ([`Potential::begin_relaxation`]), e.g. with the minimum a trial was
+/// displaced from, so that a stateful model keeps the state it set up there.
+pub fn relax_polished_begun(
+    potential: &dyn Potential,
+    structure: &Structure,
+    options: &RelaxOptions,
+    polish_fmax: f64,
+) -> Result<Relaxed, RelaxError> {
+    let relaxed = crate::relax::relax_further(potential, structure, options)?;
     if !relaxed.converged || polish_fmax >= options.fmax {
         return Ok(relaxed);
     }
