@@ -506,33 +506,51 @@ impl CurvilinearMove {
     }
 }
 
+/// A drawn coordinate step Δd normalized to the step width, with its
+/// first-order Cartesian image B̃⁻¹Δd (Å), which the normalization needs and
+/// the linear realization applies.
+struct Step {
+    delta: Vec<f64>,
+    linear: Vec<[f64; 3]>,
+}
+
+impl Step {
+    /// This step times `fraction` (a shortened step).
+    fn scaled(&self, fraction: f64) -> Self {
+        Self {
+            delta: self.delta.iter().map(|x| fraction * x).collect(),
+            linear: self
+                .linear
+                .iter()
+                .map(|d| d.map(|x| fraction * x))
+                .collect(),
+        }
+    }
+}
+
 impl CurvilinearMove {
-    /// The trial for the coordinate step `delta`, already normalized to the
-    /// step width: realized as the options say.
+    /// The trial for `step`, realized as the options say.
     fn realize(
         &self,
         system: &ConstrainedSystem,
         current: &Structure,
         linearization: &dic::Linearization,
-        delta: &[f64],
+        step: &Step,
     ) -> Result<Trial, MoveError> {
         let coordinates = system.system();
         let mut structure = current.clone();
         let displacement: Vec<[f64; 3]> = match self.options.realize {
             Realization::Linear => {
-                let linear = coordinates
-                    .linear_step(linearization, delta)
-                    .map_err(MoveError::BackTransform)?;
-                for (p, d) in structure.positions.iter_mut().zip(&linear) {
+                for (p, d) in structure.positions.iter_mut().zip(&step.linear) {
                     for k in 0..3 {
                         p[k] += d[k];
                     }
                 }
-                linear
+                step.linear.clone()
             }
             Realization::Curvilinear => {
                 let result = coordinates
-                    .back_transform_linearized(current, delta, linearization)
+                    .back_transform_linearized(current, &step.delta, linearization)
                     .map_err(MoveError::BackTransform)?;
                 structure.positions = result.structure.positions;
                 system
@@ -561,17 +579,14 @@ impl CurvilinearMove {
         system: &ConstrainedSystem,
         linearization: &dic::Linearization,
         rng: &mut dyn Rng,
-    ) -> Result<Vec<f64>, MoveError> {
-        let mut delta = self.draw_step(system, rng)?;
+    ) -> Result<Step, MoveError> {
+        let delta = self.draw_step(system, rng)?;
         let linear = system
             .system()
             .linear_step(linearization, &delta)
             .map_err(MoveError::BackTransform)?;
         let factor = normalization_factor(&linear, self.options.step_width)?;
-        for x in &mut delta {
-            *x *= factor;
-        }
-        Ok(delta)
+        Ok(Step { linear, delta }.scaled(factor))
     }
 }
 
@@ -604,24 +619,24 @@ impl TrialMove for CurvilinearMove {
             .map_err(MoveError::BackTransform)?;
         let draws = self.options.max_redraws + 1;
         let mut error = MoveError::ZeroDisplacement;
-        let mut last_step: Option<Vec<f64>> = None;
+        let mut last_step: Option<Step> = None;
         for draw in 1..=draws {
-            let delta = match self.normalized_step(system, &linearization, rng) {
-                Ok(delta) => delta,
+            let step = match self.normalized_step(system, &linearization, rng) {
+                Ok(step) => step,
                 Err(e) if e.is_unrealizable() => {
                     (error, last_step) = (e, None);
                     continue;
                 }
                 Err(e) => return Err(e),
             };
-            match self.realize(system, current, &linearization, &delta) {
+            match self.realize(system, current, &linearization, &step) {
                 Ok(trial) => {
                     return Ok(Trial {
                         draws: draw,
                         ..trial
                     });
                 }
-                Err(e) if e.is_unrealizable() => (error, last_step) = (e, Some(delta)),
+                Err(e) if e.is_unrealizable() => (error, last_step) = (e, Some(step)),
                 Err(e) => return Err(e),
             }
         }
@@ -631,10 +646,9 @@ impl TrialMove for CurvilinearMove {
         }
         let shorten = last_step.filter(|_| self.options.shorten_last);
         let shortened = shorten.is_some();
-        if let Some(delta) = shorten {
+        if let Some(step) = shorten {
             for fraction in shortened_fractions(&error) {
-                let part: Vec<f64> = delta.iter().map(|x| fraction * x).collect();
-                match self.realize(system, current, &linearization, &part) {
+                match self.realize(system, current, &linearization, &step.scaled(fraction)) {
                     Ok(trial) => {
                         return Ok(Trial {
                             draws,
