@@ -23,7 +23,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use atoms::Structure;
 use cli::plot::{Frame, Svg};
-use search::output::read_checkpoint;
+use search::output::{SUMMARY_FILE, read_checkpoint, read_steps};
 use search::sites::{SiteKind, SurfaceSites};
 use search::store::{Comparer, DuplicateOptions, MinimaStore, Minimum};
 use search::{Checkpoint, StepRecord};
@@ -314,26 +314,14 @@ struct Finished {
 }
 
 fn read_run(dir: &Path) -> Result<Finished> {
-    let summary_path = dir.join("summary.json");
+    let summary_path = dir.join(SUMMARY_FILE);
     let summary: Value = serde_json::from_str(
         &std::fs::read_to_string(&summary_path)
             .with_context(|| format!("reading {}", summary_path.display()))?,
     )
     .with_context(|| format!("{}: not JSON", summary_path.display()))?;
     let checkpoint = read_checkpoint(dir)?;
-    let steps_path = dir.join("steps.jsonl");
-    let text = std::fs::read_to_string(&steps_path)
-        .with_context(|| format!("reading {}", steps_path.display()))?;
-    let mut records = Vec::new();
-    for (number, line) in text.lines().enumerate() {
-        if number as u64 > checkpoint.steps_done {
-            break;
-        }
-        records.push(
-            serde_json::from_str::<StepRecord>(line)
-                .with_context(|| format!("{}:{}", steps_path.display(), number + 1))?,
-        );
-    }
+    let records = read_steps(dir, &checkpoint)?;
     Ok(Finished {
         summary,
         records,

@@ -13,7 +13,7 @@ use search::StepRecord;
 use crate::plot::{Frame, Svg};
 use search::classify::Molecules;
 use search::config::Config;
-use search::output::{STEPS_FILE, read_checkpoint};
+use search::output::{read_checkpoint, read_steps};
 use search::select::Selection;
 use search::sites::{SiteKind, SurfaceSites};
 
@@ -302,19 +302,7 @@ fn anchor_position(structure: &atoms::Structure, atoms: &[usize]) -> [f64; 3] {
 pub fn run(args: Args) -> Result<()> {
     let dir = &args.dir;
     let checkpoint = read_checkpoint(dir)?;
-    let steps_path = dir.join(STEPS_FILE);
-    let steps_text = std::fs::read_to_string(&steps_path)
-        .with_context(|| format!("reading {}", steps_path.display()))?;
-    let mut records = Vec::new();
-    for (number, line) in steps_text.lines().enumerate() {
-        if number as u64 > checkpoint.steps_done {
-            break; // lines beyond the checkpoint belong to an interrupted run
-        }
-        let record: StepRecord = serde_json::from_str(line).with_context(|| {
-            format!("{}:{}: not a step record", steps_path.display(), number + 1)
-        })?;
-        records.push(record);
-    }
+    let records = read_steps(dir, &checkpoint)?;
     let config: Option<Config> = serde_json::from_value(checkpoint.context.clone()).ok();
     let bond_tolerance = config.as_ref().map_or(0.5, |c| c.search.bond_tolerance);
     let molecules = match config.as_ref().and_then(|c| c.search.molecules.clone()) {

@@ -59,6 +59,16 @@ pub enum OutputError {
         /// What is wrong.
         message: String,
     },
+    /// A line of the steps log is not a step record.
+    #[error("{path}:{line}: not a step record: {message}")]
+    StepRecord {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
     /// The steps log is shorter than the checkpoint says.
     #[error("{path} has {found} lines but the checkpoint covers {expected} steps")]
     ShortLog {
@@ -86,6 +96,28 @@ pub fn read_checkpoint(directory: &Path) -> Result<Checkpoint, OutputError> {
         path,
         message: e.to_string(),
     })
+}
+
+/// The step records of `DIR/steps.jsonl` that `checkpoint` covers: the
+/// start's line and `checkpoint.steps_done` more; lines beyond belong to an
+/// interrupted run and are left out, as `--resume` cuts them.
+pub fn read_steps(
+    directory: &Path,
+    checkpoint: &Checkpoint,
+) -> Result<Vec<StepRecord>, OutputError> {
+    let path = directory.join(STEPS_FILE);
+    let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
+    text.lines()
+        .take(checkpoint.steps_done as usize + 1)
+        .enumerate()
+        .map(|(number, line)| {
+            serde_json::from_str(line).map_err(|e| OutputError::StepRecord {
+                path: path.clone(),
+                line: number + 1,
+                message: e.to_string(),
+            })
+        })
+        .collect()
 }
 
 /// When the buffered steps are made durable together with a checkpoint:
