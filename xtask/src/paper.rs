@@ -23,9 +23,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use atoms::Structure;
 use cli::plot::{Frame, Svg};
+use minima::sites::{SiteKind, SurfaceSites};
+use minima::store::{Comparer, DuplicateOptions, MinimaStore, Minimum};
 use search::output::{SUMMARY_FILE, read_checkpoint, read_steps};
-use search::sites::{SiteKind, SurfaceSites};
-use search::store::{Comparer, DuplicateOptions, MinimaStore, Minimum};
 use search::{Checkpoint, StepRecord};
 use serde_json::{Value, json};
 

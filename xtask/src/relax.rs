@@ -8,7 +8,7 @@ use potentials::Emt;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
-use search::relax::{OptimizerKind, RelaxOptions, relax};
+use relax::{OptimizerKind, RelaxOptions, relax};
 
 use crate::bench::{Row, median_seconds, project_root, run_peer};
 

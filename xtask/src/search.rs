@@ -19,14 +19,14 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
 use atoms::Structure;
+use minima::classify::Molecules;
+use minima::store::DuplicateOptions;
 use potentials::{LennardJones, Potential};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use search::classify::Molecules;
 use search::config::{Config, SearchOptions};
 use search::moves::{CartesianMove, MoveCoordinates, TrialMove, build_move};
 use search::output::RunDirectory;
-use search::store::DuplicateOptions;
 use search::{Acceptance, BasinSettings, NoOutput, Observer, ObserverError, Search};
 
 use crate::bench::{Row, median_seconds, project_root, run_peer};

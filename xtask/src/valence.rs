@@ -12,7 +12,7 @@ use atoms::Structure;
 use potentials::composite::{Composite, CouplingOptions, LennardJonesCoupling, Part};
 use potentials::xtb::{Method, Xtb};
 use potentials::{Emt, Potential, Valence};
-use search::relax::{RelaxOptions, relax};
+use relax::{RelaxOptions, relax};
 
 use crate::bench::{Row, median_seconds, peer_python, project_root, run_peer};
 

@@ -1,8 +1,8 @@
 //! Property tests of the minimum image and the neighbour list against brute
 //! force over lattice shifts, in random (also strongly skewed) triclinic cells.
 
-use atoms::cell::{dot, norm};
-use atoms::{Cell, Structure, neighbour_pairs};
+use curvhop_atoms::cell::{dot, norm};
+use curvhop_atoms::{Cell, Structure, neighbour_pairs};
 use proptest::prelude::*;
 
 /// A triclinic cell: lengths 1.5–8 Å, and off-diagonal components up to

@@ -6,8 +6,8 @@
 
 use std::path::PathBuf;
 
-use atoms::io::{ReadError, parse, read_file, read_first, to_extxyz_string};
-use atoms::{InfoValue, Structure};
+use curvhop_atoms::io::{ReadError, parse, read_file, read_first, to_extxyz_string};
+use curvhop_atoms::{InfoValue, Structure};
 
 fn data(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -1,6 +1,6 @@
 //! Bad extended XYZ: each error names the file and the line, and says what was expected.
 
-use atoms::io::{ReadError, parse, read_file, read_first};
+use curvhop_atoms::io::{ReadError, parse, read_file, read_first};
 
 /// Parse `text` as `bad.xyz`, expect an error at `line` whose message contains `needle`.
 fn expect_error(text: &str, line: usize, needle: &str) {

@@ -1,8 +1,8 @@
 //! Property tests of extended XYZ: write → read is the identity, and no
 //! input, however broken, makes the reader panic.
 
-use atoms::io::{parse, to_extxyz_string, write_extxyz};
-use atoms::{Cell, InfoValue, PerAtom, Structure};
+use curvhop_atoms::io::{parse, to_extxyz_string, write_extxyz};
+use curvhop_atoms::{Cell, InfoValue, PerAtom, Structure};
 use proptest::prelude::*;
 
 /// Coordinates as they come: full 17-digit reals, short decimals, tiny values.
@@ -366,7 +366,7 @@ proptest! {
 }
 
 #[test]
-fn seed_file_is_valid() -> Result<(), atoms::ReadError> {
+fn seed_file_is_valid() -> Result<(), curvhop_atoms::ReadError> {
     let frames = parse(SEED_FILE, "seed.extxyz")?;
     assert_eq!(frames.len(), 2);
     assert_eq!(frames[0].fixed, vec![true, false, false]);
@@ -599,7 +599,7 @@ fn ase_reads_what_we_write() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         let stem = directory.join(format!("case{file:03}"));
-        atoms::io::write_file_atomic(&stem.with_extension("extxyz"), &frames)?;
+        curvhop_atoms::io::write_file_atomic(&stem.with_extension("extxyz"), &frames)?;
         std::fs::write(
             stem.with_extension("json"),
             expectation(&frames).to_string(),

@@ -11,11 +11,11 @@ use anyhow::{Context, Result};
 use search::StepRecord;
 
 use crate::plot::{Frame, Svg};
-use search::classify::Molecules;
+use minima::classify::Molecules;
+use minima::select::Selection;
+use minima::sites::{SiteKind, SurfaceSites};
 use search::config::Config;
 use search::output::{read_checkpoint, read_steps};
-use search::select::Selection;
-use search::sites::{SiteKind, SurfaceSites};
 
 /// Write `report.md` and plots for a search directory.
 #[derive(Debug, clap::Args)]
@@ -380,7 +380,7 @@ pub fn run(args: Args) -> Result<()> {
         report,
         "## Lowest minima\n\n| id | energy | first step | visits | intact | fragments |\n| ---: | ---: | ---: | ---: | --- | --- |"
     );
-    let mut minima: Vec<&search::store::Minimum> = checkpoint.minima.iter().collect();
+    let mut minima: Vec<&minima::store::Minimum> = checkpoint.minima.iter().collect();
     minima.sort_by(|x, y| x.energy.total_cmp(&y.energy).then(x.id.cmp(&y.id)));
     for m in minima.iter().take(15) {
         let _ = writeln!(

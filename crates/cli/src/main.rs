@@ -1,5 +1,5 @@
 //! The `curvhop` program.
 
 fn main() -> std::process::ExitCode {
-    cli::run(std::env::args_os())
+    curvhop_cli::run(std::env::args_os())
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use atoms::{PerAtom, Structure};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
-use search::relax::{OptimizerKind, RelaxOptions, relax_observed};
+use relax::{OptimizerKind, RelaxOptions, relax_observed};
 use serde::Deserialize;
 
 use crate::potential_args::PotentialArgs;

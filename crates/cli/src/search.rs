@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use search::classify::Molecules;
+use minima::classify::Molecules;
 use search::config::Config;
 use search::moves::{MoveCoordinates, TrialMove, build_move};
 use search::output::{RunDirectory, read_checkpoint};

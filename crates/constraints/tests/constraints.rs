@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use atoms::Structure;
-use constraints::{ConstrainedSystem, ConstraintError, CoordinateKind};
+use curvhop_constraints::{ConstrainedSystem, ConstraintError, CoordinateKind};
 use dic::{Coordinate, DicOptions};
 use internals::{Connectivity, Geometry, Kind};
 use proptest::prelude::*;

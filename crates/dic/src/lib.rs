@@ -9,7 +9,7 @@
 //!
 //! ```
 //! use atoms::Structure;
-//! use dic::{CoordinateSystem, DicOptions};
+//! use curvhop_dic::{CoordinateSystem, DicOptions};
 //!
 //! let water = Structure::new(
 //!     vec![8, 1, 1],
@@ -22,7 +22,7 @@
 //! let moved = system.back_transform(&water, &step)?;
 //! let d = system.values(&moved.structure)?;
 //! assert!((d[0] - 0.05).abs() < 1e-10 && d[1].abs() < 1e-10);
-//! # Ok::<(), dic::DicError>(())
+//! # Ok::<(), curvhop_dic::DicError>(())
 //! ```
 //!
 //! **The main design choice: which matrix to decompose.** G = B Bᵀ is

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use atoms::Structure;
-use dic::{Coordinate, CoordinateSystem, DicError, DicOptions, generalized_inverse};
+use curvhop_dic::{Coordinate, CoordinateSystem, DicError, DicOptions, generalized_inverse};
 use faer::Mat;
 use proptest::prelude::*;
 
@@ -123,7 +123,7 @@ fn perturbed(s: &Structure, noise: &[[f64; 3]]) -> Structure {
 }
 
 fn rotation(angles: [f64; 3]) -> [[f64; 3]; 3] {
-    dic::rigid::tait_bryan_matrix(angles[0], angles[1], angles[2])
+    curvhop_dic::rigid::tait_bryan_matrix(angles[0], angles[1], angles[2])
 }
 
 fn moved_rigidly(s: &Structure, angles: [f64; 3], shift: [f64; 3]) -> Structure {
@@ -537,7 +537,7 @@ fn the_eigenvalue_threshold_is_relative_and_applied() -> Result<(), DicError> {
 fn non_convergence_is_reported_not_hidden() -> Result<(), DicError> {
     let s = data("retinoic_acid.extxyz");
     let options = DicOptions {
-        back_transform: dic::BackTransformOptions {
+        back_transform: curvhop_dic::BackTransformOptions {
             max_iterations: 2,
             ..Default::default()
         },

@@ -8,7 +8,7 @@
 //!
 //! ```
 //! use atoms::Structure;
-//! use internals::{Options, PrimitiveSet};
+//! use curvhop_internals::{Options, PrimitiveSet};
 //!
 //! let water = Structure::new(
 //!     vec![8, 1, 1],
@@ -18,7 +18,7 @@
 //! assert_eq!(set.len(), 3); // two stretches and one bend
 //! let b = set.b_matrix(&water)?; // 3 × 9
 //! assert_eq!((b.nrows(), b.ncols()), (3, 9));
-//! # Ok::<(), internals::InternalsError>(())
+//! # Ok::<(), curvhop_internals::InternalsError>(())
 //! ```
 //!
 //! The main design choice: every primitive refers to atom *sites* — an atom

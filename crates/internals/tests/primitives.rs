@@ -5,7 +5,7 @@
 mod common;
 
 use common::*;
-use internals::{
+use curvhop_internals::{
     Bend, Geometry, LinearBend, OutOfPlane, Primitive, Site, Stretch, Torsion, wrap_angle,
 };
 use proptest::prelude::*;
@@ -237,7 +237,7 @@ proptest! {
 }
 
 #[test]
-fn torsion_sign_follows_iupac() -> Result<(), internals::InternalsError> {
+fn torsion_sign_follows_iupac() -> Result<(), curvhop_internals::InternalsError> {
     // Looking from j (origin) to k (+z), l turned by +60° counterclockwise
     // in the xy plane seen from +z is clockwise seen from j: positive.
     let phi = 60f64.to_radians();
@@ -300,7 +300,7 @@ fn degenerate_geometries_are_errors_not_nan() {
     let g = Geometry::new(&collinear, None);
     assert!(matches!(
         torsion().value(&g),
-        Err(internals::InternalsError::Degenerate { .. })
+        Err(curvhop_internals::InternalsError::Degenerate { .. })
     ));
     // A bend at exactly 180° has a value but no derivative.
     assert!((bend().value(&g).unwrap_or(0.0) - std::f64::consts::PI).abs() < 1e-12);
@@ -310,8 +310,8 @@ fn degenerate_geometries_are_errors_not_nan() {
     assert!(
         matches!(
             error,
-            Err(internals::InternalsError::Degenerate {
-                reason: internals::Degeneracy::CoincidentAtoms { .. },
+            Err(curvhop_internals::InternalsError::Degenerate {
+                reason: curvhop_internals::Degeneracy::CoincidentAtoms { .. },
                 ..
             })
         ),

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use atoms::{Cell, Structure};
 use common::*;
-use internals::{
+use curvhop_internals::{
     Connectivity, Degeneracy, Geometry, InternalsError, Kind, Kinds, Options, Primitive,
     PrimitiveSet, Site, Stretch,
 };
@@ -143,7 +143,7 @@ fn molecules_with_linear_units_stay_complete() {
             if let Primitive::LinearBend(bend) = p {
                 assert_eq!(
                     bend.reference(),
-                    internals::LinearReference::Atom,
+                    curvhop_internals::LinearReference::Atom,
                     "{name}: the reference is an atom, not a lab direction"
                 );
             }
@@ -534,7 +534,7 @@ fn assert_same_values(
     for (key, va) in a {
         let vb = b.get(key).copied().unwrap_or(f64::NAN);
         let d = if key.0.is_periodic() {
-            internals::wrap_angle(va - vb)
+            curvhop_internals::wrap_angle(va - vb)
         } else {
             va - vb
         };

@@ -34,7 +34,7 @@
 //! - the atoms change (number, order or elements), or the periodicity;
 //! - a call belongs to another relaxation than the one the calculator was
 //!   set up for ([`Potential::begin_relaxation`], which the local
-//!   optimizers of `search::relax` call at their start, and the basin-hopping
+//!   optimizers of `relax` call at their start, and the basin-hopping
 //!   step calls with the minimum its trial was displaced from, so that
 //!   GFN-FF's topology is the intact molecule's, not a torn trial's). The
 //!   calculator is then set up *at that structure* and moved to the
@@ -374,8 +374,8 @@ struct State {
 /// An xtb model (GFN-FF, GFN2-xTB, GFN1-xTB or GFN0-xTB) computed by libxtb in-process.
 ///
 /// ```no_run
-/// use potentials::Potential;
-/// use potentials::xtb::{Method, Xtb, XtbOptions};
+/// use curvhop_potentials::Potential;
+/// use curvhop_potentials::xtb::{Method, Xtb, XtbOptions};
 /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// let water = atoms::Structure::new(
 ///     vec![8, 1, 1],

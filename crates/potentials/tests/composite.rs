@@ -5,10 +5,10 @@
 mod common;
 
 use atoms::Structure;
-use potentials::composite::{
+use curvhop_potentials::composite::{
     Composite, CouplingOptions, LennardJonesCoupling, Part, coupling_parameters, sub_structure,
 };
-use potentials::{Emt, Potential, Valence};
+use curvhop_potentials::{Emt, Potential, Valence};
 use proptest::prelude::*;
 
 use common::{data_path, force_error};

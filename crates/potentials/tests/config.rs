@@ -1,8 +1,8 @@
 //! `[potential]` tables, `--potential` specs and overrides.
 
 use atoms::{Cell, Structure};
-use potentials::config::{LennardJonesConfig, MorseConfig};
-use potentials::{ParameterOverrides, PotentialConfig, PotentialError};
+use curvhop_potentials::config::{LennardJonesConfig, MorseConfig};
+use curvhop_potentials::{ParameterOverrides, PotentialConfig, PotentialError};
 use serde::Deserialize;
 
 #[derive(Debug, Deserialize)]
@@ -135,10 +135,10 @@ fn overrides_replace_parameters_and_reject_foreign_ones() -> Result<(), Potentia
 fn build_checks_the_structure() -> Result<(), PotentialError> {
     let dimer = Structure::new(vec![29, 29], vec![[0.0; 3], [2.5, 0.0, 0.0]]);
     let lj = PotentialConfig::from_spec("lj")?.build(&dimer)?;
-    let direct = potentials::LennardJones::default();
+    let direct = curvhop_potentials::LennardJones::default();
     assert_eq!(
         lj.energy(&dimer)?,
-        potentials::Potential::energy(&direct, &dimer)?
+        curvhop_potentials::Potential::energy(&direct, &dimer)?
     );
     let periodic = dimer
         .clone()

@@ -3,8 +3,8 @@
 mod common;
 
 use atoms::Structure;
-use potentials::config::{CompositeConfig, CouplingConfig};
-use potentials::{PotentialConfig, ValenceOptions};
+use curvhop_potentials::config::{CompositeConfig, CouplingConfig};
+use curvhop_potentials::{PotentialConfig, ValenceOptions};
 use serde::{Deserialize, Serialize};
 
 use common::data_path;

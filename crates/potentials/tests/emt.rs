@@ -5,7 +5,7 @@ mod common;
 
 use atoms::{Cell, Structure, neighbour_pairs};
 use common::{force_error, moved, read_test_extxyz, rotation};
-use potentials::{EMT_PARAMETERS, Emt, Potential, PotentialError};
+use curvhop_potentials::{EMT_PARAMETERS, Emt, Potential, PotentialError};
 use proptest::prelude::*;
 
 /// The atomic numbers EMT has parameters for.
@@ -248,7 +248,7 @@ fn fcc_crystals_are_near_zero_at_their_ideal_lattice_constant() -> Result<(), Po
     // E ≈ 0 (exactly 0 were the cutoff beyond the 3rd shell sharp).
     let emt = Emt::new();
     for p in EMT_PARAMETERS.iter().take(7) {
-        let a = potentials::emt::BETA * p.s0 * potentials::emt::BOHR * 2f64.sqrt();
+        let a = curvhop_potentials::emt::BETA * p.s0 * curvhop_potentials::emt::BOHR * 2f64.sqrt();
         let s = Structure::new(
             vec![p.number; 4],
             vec![

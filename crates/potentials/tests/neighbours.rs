@@ -1,7 +1,7 @@
 //! The hot-loop neighbour lists give exactly the pairs of `atoms::neighbour_pairs`.
 
 use atoms::{Cell, Structure, neighbour_pairs};
-use potentials::neighbours::{CellList, VerletList};
+use curvhop_potentials::neighbours::{CellList, VerletList};
 use proptest::prelude::*;
 
 fn structure_strategy() -> impl Strategy<Value = Structure> {
@@ -88,7 +88,7 @@ proptest! {
 
 #[test]
 fn gas_phase_without_cell_and_empty_structures()
--> Result<(), potentials::neighbours::NeighbourError> {
+-> Result<(), curvhop_potentials::neighbours::NeighbourError> {
     let mut list = CellList::new();
     let s = Structure::new(
         vec![1, 1, 1],

@@ -7,7 +7,7 @@ use atoms::{Cell, Structure, neighbour_pairs};
 use common::{
     force_error, mackay_icosahedron, moved, rotation, steepest_descent, truncated_octahedron_38,
 };
-use potentials::{LennardJones, Morse, Potential, PotentialError};
+use curvhop_potentials::{LennardJones, Morse, Potential, PotentialError};
 use proptest::prelude::*;
 
 /// A cluster on a jittered simple cubic lattice (nearest distance ≥ 0.9).
@@ -200,7 +200,7 @@ fn direct_loop_and_neighbour_list_agree_on_a_large_cluster() -> Result<(), Poten
         .map(|i| ((i * 37 % 97) as f64 / 97.0 - 0.5) * 0.2)
         .collect();
     let s = jittered_cluster(8, &jitter);
-    assert!(s.len() > potentials::DIRECT_LOOP_LIMIT);
+    assert!(s.len() > curvhop_potentials::DIRECT_LOOP_LIMIT);
     let lj = LennardJones::default().with_cutoff(2.5);
     let mut direct = vec![[0.0; 3]; s.len()];
     let mut listed = vec![[0.0; 3]; s.len()];

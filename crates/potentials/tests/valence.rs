@@ -6,8 +6,8 @@
 mod common;
 
 use atoms::{Cell, Structure};
-use potentials::valence::topology::Hybridization;
-use potentials::{Potential, Valence, ValenceOptions};
+use curvhop_potentials::valence::topology::Hybridization;
+use curvhop_potentials::{Potential, Valence, ValenceOptions};
 use proptest::prelude::*;
 
 use common::{data_path, force_error, moved, rotation, steepest_descent};
@@ -280,7 +280,7 @@ fn ethane_torsion_barrier_is_uffs() {
         }
     };
     let barrier = torsion_energy(60f64.to_radians()) - torsion_energy(0.0);
-    let uff = 2.119 * potentials::valence::parameters::KCAL_PER_MOL;
+    let uff = 2.119 * curvhop_potentials::valence::parameters::KCAL_PER_MOL;
     assert!(
         (barrier - uff).abs() < 0.02 * uff,
         "barrier {barrier} eV, UFF {uff} eV"

@@ -1,4 +1,4 @@
-//! `potentials::xtb` against the xtb program, finite differences, the
+//! `curvhop_potentials::xtb` against the xtb program, finite differences, the
 //! calculator's rebuild policy and its errors (GFN0-xTB, which cannot share
 //! a process with GFN2-xTB, is tested in `xtb_gfn0.rs`).
 //!
@@ -11,8 +11,8 @@ mod xtb_support;
 use std::sync::OnceLock;
 
 use atoms::{Cell, Structure};
-use potentials::xtb::{HARTREE_IN_EV, Method, Xtb, XtbError, XtbOptions};
-use potentials::{Potential, PotentialConfig, PotentialError};
+use curvhop_potentials::xtb::{HARTREE_IN_EV, Method, Xtb, XtbError, XtbOptions};
+use curvhop_potentials::{Potential, PotentialConfig, PotentialError};
 use proptest::prelude::*;
 use xtb_support::{
     SHARED_MOLECULES, check_forces, compare_with_program, library_result, periodic_water,

@@ -7,8 +7,8 @@
 
 mod xtb_support;
 
-use potentials::xtb::{Method, Xtb, XtbOptions};
-use potentials::{Potential, PotentialError};
+use curvhop_potentials::xtb::{Method, Xtb, XtbOptions};
+use curvhop_potentials::{Potential, PotentialError};
 use xtb_support::{
     check_forces, compare_with_program, periodic_water, read_molecule, water, xtb_available,
 };

@@ -23,15 +23,15 @@ use rand::RngExt;
 use rand::rngs::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-use crate::classify::{Classification, ClassifyError, Molecules};
 use crate::moves::TrialMove;
 use crate::observe::{Observer, ObserverError};
-use crate::relax::{RelaxError, RelaxOptions};
 use crate::rng::step_rng;
-use crate::store::{
+use minima::classify::{Classification, ClassifyError, Molecules};
+use minima::store::{
     Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError, relax_polished,
     relax_polished_begun,
 };
+use relax::{RelaxError, RelaxOptions};
 
 /// Why a search cannot go on.
 #[derive(Debug, thiserror::Error)]

@@ -14,14 +14,14 @@
 //! walkers = 1
 //! max_worker_deaths = 5            # stop after the model's worker died in 5 steps in a row
 //!
-//! [relax]                          # search::relax::RelaxOptions
+//! [relax]                          # relax::RelaxOptions
 //! fmax = 0.025
 //!
 //! [moves]
-//! coords = "cdic"                # search::moves::MoveOptions
+//! coords = "cdic"                # curvhop_search::moves::MoveOptions
 //! step_width = 1.25
 //!
-//! [duplicates]                     # search::store::DuplicateOptions
+//! [duplicates]                     # minima::store::DuplicateOptions
 //! polish_fmax = 0.001              # eV/Å: relax on to this before comparing
 //! rmsd_tolerance = 0.125           # Å, heavy atoms, molecules
 //! energy_tolerance = 0.001         # eV
@@ -38,9 +38,9 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::basin::{Acceptance, NewContacts};
 use crate::moves::MoveOptions;
-use crate::relax::RelaxOptions;
-use crate::select::Selection;
-use crate::store::DuplicateOptions;
+use minima::select::Selection;
+use minima::store::DuplicateOptions;
+use relax::RelaxOptions;
 
 /// Boltzmann's constant in eV/K (CODATA 2018).
 pub const BOLTZMANN_EV_PER_K: f64 = 8.617_333_262e-5;
@@ -206,10 +206,10 @@ pub struct Config {
     /// Local relaxation settings (defaults: [`relax_defaults`]).
     #[serde(default = "relax_defaults")]
     pub relax: RelaxOptions,
-    /// Trial moves (`search::moves::MoveOptions`).
+    /// Trial moves (`curvhop_search::moves::MoveOptions`).
     #[serde(default)]
     pub moves: MoveOptions,
-    /// What makes two minima one: polish, tolerances (`search::store::DuplicateOptions`).
+    /// What makes two minima one: polish, tolerances (`minima::store::DuplicateOptions`).
     #[serde(default)]
     pub duplicates: DuplicateOptions,
 }
@@ -418,7 +418,7 @@ impl Config {
                 "a finite number ≥ 0 (Å)",
             ));
         }
-        if let Err(crate::store::StoreError::Tolerance { key, value }) = self.duplicates.validate()
+        if let Err(minima::store::StoreError::Tolerance { key, value }) = self.duplicates.validate()
         {
             return Err(invalid(
                 "duplicates",
@@ -427,7 +427,7 @@ impl Config {
                 "a finite number > 0",
             ));
         }
-        if let Err(crate::relax::RelaxError::InvalidOption {
+        if let Err(relax::RelaxError::InvalidOption {
             key,
             value,
             expected,

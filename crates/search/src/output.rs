@@ -24,7 +24,7 @@ use atoms::io::{to_extxyz_string, write_atomic, write_file_atomic};
 
 use crate::basin::{Checkpoint, Search, StepRecord};
 use crate::observe::{Observer, ObserverError};
-use crate::store::Minimum;
+use minima::store::Minimum;
 
 /// The file names inside a search directory.
 pub const STEPS_FILE: &str = "steps.jsonl";

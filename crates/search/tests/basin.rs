@@ -5,15 +5,15 @@
 use std::sync::atomic::AtomicBool;
 
 use atoms::Structure;
+use curvhop_search::moves::{CartesianMove, TrialMove};
+use curvhop_search::{
+    Acceptance, BasinSettings, Checkpoint, Observer, ObserverError, Search, SearchError, StepRecord,
+};
+use minima::classify::Molecules;
+use minima::store::DuplicateOptions;
 use potentials::LennardJones;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use search::classify::Molecules;
-use search::moves::{CartesianMove, TrialMove};
-use search::store::DuplicateOptions;
-use search::{
-    Acceptance, BasinSettings, Checkpoint, Observer, ObserverError, Search, SearchError, StepRecord,
-};
 
 /// Cambridge Cluster Database global minimum of LJ13 (ε = σ = 1).
 const LJ13_GLOBAL_MINIMUM: f64 = -44.326801;
@@ -44,7 +44,7 @@ fn settings(steps: u64, walkers: usize, seed: u64, acceptance: Acceptance) -> Ba
         walkers,
         dissociation_check: false,
         accept_dissociated: true,
-        new_contacts: search::NewContacts::Reject,
+        new_contacts: curvhop_search::NewContacts::Reject,
         seed,
     }
 }
@@ -68,7 +68,7 @@ fn new_search<'p>(
     Search::new(
         potential,
         start.clone(),
-        search::config::relax_defaults(),
+        curvhop_search::config::relax_defaults(),
         Molecules::detect(start, 0.5)?,
         DuplicateOptions::default(),
         settings,
@@ -216,7 +216,7 @@ fn a_search_resumed_from_any_checkpoint_ends_as_the_uninterrupted_one() -> Resul
             let mut resumed = Search::resume(
                 &lj,
                 restored,
-                search::config::relax_defaults(),
+                curvhop_search::config::relax_defaults(),
                 molecules,
                 s.clone(),
             )?;
@@ -301,21 +301,21 @@ fn steps_whose_every_draw_hits_a_wall_fail_with_a_reason() -> Result<(), SearchE
         Ok(v) => v,
         Err(e) => panic!("{e}"),
     };
-    let options = search::moves::MoveOptions {
+    let options = curvhop_search::moves::MoveOptions {
         constrain: vec!["stretches".into()],
         step_width: 30.0,
         max_redraws: 2,
         shorten_last: false,
-        ..search::moves::MoveOptions::default()
+        ..curvhop_search::moves::MoveOptions::default()
     };
-    let mover = match search::moves::build_move(&options, &water) {
+    let mover = match curvhop_search::moves::build_move(&options, &water) {
         Ok(m) => m,
         Err(e) => panic!("{e}"),
     };
     let mut search = Search::new(
         &valence,
         water.clone(),
-        search::config::relax_defaults(),
+        curvhop_search::config::relax_defaults(),
         Molecules::detect(&water, 0.5)?,
         DuplicateOptions::default(),
         BasinSettings {

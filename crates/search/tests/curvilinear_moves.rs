@@ -4,10 +4,10 @@
 use std::path::PathBuf;
 
 use atoms::Structure;
+use curvhop_search::moves::{MoveCoordinates, MoveError, MoveOptions, Realization, build_move};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
-use search::moves::{MoveCoordinates, MoveError, MoveOptions, Realization, build_move};
 
 fn data(name: &str) -> Structure {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -472,7 +472,7 @@ fn redraws_give_every_seed_a_move_at_dr_2_5() -> Result<(), MoveError> {
     let mut again = build_move(&base, &start)?;
     let (mut single_failures, mut redrawn) = (0, 0);
     for seed in 0..12 {
-        let rng = || search::rng::step_rng(seed, 0, 1);
+        let rng = || curvhop_search::rng::step_rng(seed, 0, 1);
         if single.propose(&start, &mut rng()).is_err() {
             single_failures += 1;
         }

@@ -6,11 +6,13 @@ use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use atoms::Structure;
+use curvhop_search::moves::{CartesianMove, TrialMove};
+use curvhop_search::{
+    Acceptance, BasinSettings, Observer, ObserverError, Search, SearchError, StepRecord,
+};
+use minima::classify::Molecules;
+use minima::store::DuplicateOptions;
 use potentials::{LennardJones, Potential, PotentialError};
-use search::classify::Molecules;
-use search::moves::{CartesianMove, TrialMove};
-use search::store::DuplicateOptions;
-use search::{Acceptance, BasinSettings, Observer, ObserverError, Search, SearchError, StepRecord};
 
 /// Lennard-Jones whose worker "dies" at the first evaluation of the
 /// relaxations numbered in `deaths` (0 is the start's).
@@ -103,14 +105,14 @@ fn run(potential: &Dying, steps: u64, limit: u32) -> (Result<(), SearchError>, S
         walkers: 1,
         dissociation_check: false,
         accept_dissociated: true,
-        new_contacts: search::NewContacts::Reject,
+        new_contacts: curvhop_search::NewContacts::Reject,
         seed: 7,
     };
     let molecules = Molecules::detect(&start, 0.5).expect("molecules");
     let mut search = Search::new(
         potential,
         start,
-        search::config::relax_defaults(),
+        curvhop_search::config::relax_defaults(),
         molecules,
         DuplicateOptions::default(),
         settings,

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use atoms::{Cell, Structure};
-use internals::{Geometry, InternalsError, Primitive};
+use curvhop_internals::{Geometry, InternalsError, Primitive};
 use proptest::prelude::*;
 
 /// Finite-difference step in Å.

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use atoms::Structure;
-use potentials::{Potential, PotentialError};
+use curvhop_potentials::{Potential, PotentialError};
 
 /// Largest |F_analytic + dE/dx| over all atoms and axes, with dE/dx from
 /// central differences of step `h` (Å), and the largest |F| for scale.

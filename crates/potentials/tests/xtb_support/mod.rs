@@ -11,8 +11,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use atoms::{Cell, Structure};
-use potentials::Potential;
-use potentials::xtb::{BOHR_IN_ANGSTROM, HARTREE_IN_EV, Method, Xtb, XtbOptions};
+use curvhop_potentials::Potential;
+use curvhop_potentials::xtb::{BOHR_IN_ANGSTROM, HARTREE_IN_EV, Method, Xtb, XtbOptions};
 
 /// eV/Å per Hartree/Bohr.
 pub const FORCE_UNIT: f64 = HARTREE_IN_EV / BOHR_IN_ANGSTROM;

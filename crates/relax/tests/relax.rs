@@ -1,11 +1,11 @@
 //! Each optimizer on Lennard-Jones clusters (and EMT slabs): same start, same minimum.
 
 use atoms::Structure;
+use curvhop_relax::{OptimizerKind, RelaxOptions, relax};
 use potentials::{Emt, LennardJones, Potential};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
-use search::relax::{OptimizerKind, RelaxOptions, relax};
 
 /// LJ38's global minimum in the Cambridge Cluster Database (ε = σ = 1).
 const LJ38_MINIMUM: f64 = -173.928427;

@@ -77,7 +77,7 @@ use potentials::Potential;
 
 use crate::classify::{self, Classification, ClassifyError, Molecules};
 use crate::geometry::{self, IDENTITY, Lattice, apply, assignment, best_rotation, dot, norm, sub};
-use crate::relax::{RelaxError, RelaxOptions, Relaxed};
+use relax::{RelaxError, RelaxOptions, Relaxed};
 
 /// Default `energy_tolerance` (eV, or ε).
 pub const DEFAULT_ENERGY_TOLERANCE: f64 = 1e-3;
@@ -883,7 +883,7 @@ pub fn relax_polished_begun(
     options: &RelaxOptions,
     polish_fmax: f64,
 ) -> Result<Relaxed, RelaxError> {
-    let relaxed = crate::relax::relax_further(potential, structure, options)?;
+    let relaxed = relax::relax_further(potential, structure, options)?;
     if !relaxed.converged || polish_fmax >= options.fmax {
         return Ok(relaxed);
     }
@@ -891,7 +891,7 @@ pub fn relax_polished_begun(
         fmax: polish_fmax,
         ..options.clone()
     };
-    let polished = crate::relax::relax_further(potential, &relaxed.structure, &polish)?;
+    let polished = relax::relax_further(potential, &relaxed.structure, &polish)?;
     let (steps, evaluations) = (
         relaxed.steps + polished.steps,
         relaxed.evaluations + polished.evaluations,
@@ -1532,10 +1532,10 @@ pub(crate) mod tests {
     -> Result<(), Box<dyn std::error::Error>> {
         let start = retinoic_acid();
         let potential = potentials::valence::Valence::new(&start)?;
-        let options = crate::relax::RelaxOptions::default();
+        let options = relax::RelaxOptions::default();
         assert_eq!(options.fmax, 0.025);
         // The valence model's own minimum, then two copies displaced along ±v.
-        let centre = crate::relax::relax(&potential, &start, &options)?;
+        let centre = relax::relax(&potential, &start, &options)?;
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
         let v: Vec<[f64; 3]> = (0..start.len())
             .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))

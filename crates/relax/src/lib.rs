@@ -12,7 +12,7 @@
 //! ```
 //! use atoms::Structure;
 //! use potentials::LennardJones;
-//! use search::relax::{OptimizerKind, RelaxOptions, relax};
+//! use curvhop_relax::{OptimizerKind, RelaxOptions, relax};
 //!
 //! // A Lennard-Jones dimer (ε = σ = 1) relaxes to r = 2^(1/6), E = −1.
 //! let dimer = Structure::new(vec![18, 18], vec![[0.0; 3], [1.3, 0.0, 0.0]]);
@@ -21,7 +21,7 @@
 //! assert!(relaxed.converged);
 //! assert!((relaxed.energy + 1.0).abs() < 1e-12);
 //! assert_eq!(options.optimizer, OptimizerKind::Lbfgs);
-//! # Ok::<(), search::relax::RelaxError>(())
+//! # Ok::<(), curvhop_relax::RelaxError>(())
 //! ```
 
 mod bfgs;
