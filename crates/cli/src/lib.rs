@@ -4,6 +4,25 @@
 //! binary of their own. Each subcommand lives in its own module with an `Args`
 //! struct and a `run(args) -> anyhow::Result<()>`; library errors become one
 //! readable line plus context on stderr and exit code 1 (2 for usage errors).
+//!
+//! ```
+//! use std::ffi::OsStr;
+//! use std::process::ExitCode;
+//!
+//! let dir = std::env::temp_dir().join(format!("curvhop-doc-{}", std::process::id()));
+//! std::fs::create_dir_all(&dir)?;
+//! let water = dir.join("water.xyz");
+//! std::fs::write(&water, "3\n\nO 0 0 0\nH 0.9572 0 0\nH -0.24 0.9266 0\n")?;
+//! // `curvhop coords water.xyz` prints the bonds and primitives: exit code 0.
+//! let coords = |file: &std::path::Path| {
+//!     curvhop_cli::run([OsStr::new("curvhop"), OsStr::new("coords"), file.as_os_str()])
+//! };
+//! assert_eq!(coords(&water), ExitCode::SUCCESS);
+//! // A file that does not exist is a one-line error and exit code 1.
+//! assert_eq!(coords(&dir.join("missing.xyz")), ExitCode::from(1));
+//! std::fs::remove_dir_all(&dir)?;
+//! # Ok::<(), std::io::Error>(())
+//! ```
 
 use std::ffi::OsString;
 use std::process::ExitCode;

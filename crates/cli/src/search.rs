@@ -16,7 +16,7 @@ use search::{BasinSettings, Observer, ObserverError, Search, StepRecord};
 /// Run a basin-hopping search described by a TOML config file.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The config file (TOML: structure, seed, [potential], [search], [relax], [moves]).
+    /// The config file (TOML: `structure`, `seed` and the tables `potential`, `search`, `relax`, `moves`, `duplicates`).
     pub config: PathBuf,
     /// Output directory (default: the config file's name without `.toml`, plus `-search`).
     #[arg(long)]

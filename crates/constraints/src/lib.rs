@@ -11,6 +11,28 @@
 //!
 //! [`ConstrainedSystem::build`] turns what a user writes (`--coords cdic
 //! --subsystem tag:0 --constrain stretches`) into the coordinate system.
+//!
+//! ```
+//! use atoms::Structure;
+//! use curvhop_constraints::{ConstrainedSystem, CoordinateKind};
+//! use dic::DicOptions;
+//!
+//! // Water has 3 DICs; with both O–H stretches held, only the bend is left.
+//! let water = Structure::new(
+//!     vec![8, 1, 1],
+//!     vec![[0.0, 0.0, 0.0], [0.9572, 0.0, 0.0], [-0.24, 0.9266, 0.0]],
+//! );
+//! let system = ConstrainedSystem::build(
+//!     &water,
+//!     CoordinateKind::Dic,
+//!     &[],
+//!     &["stretches".to_string()],
+//!     &DicOptions::default(),
+//! )?;
+//! assert_eq!(system.summary().unconstrained_dic_count, 3);
+//! assert_eq!(system.summary().count, 1);
+//! # Ok::<(), curvhop_constraints::ConstraintError>(())
+//! ```
 
 pub mod error;
 pub mod parse;

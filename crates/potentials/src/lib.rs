@@ -26,6 +26,22 @@
 //!   belongs to ([`Potential::begin_relaxation`]).
 //! - [`neighbours`]: the cell list and Verlet list the models use, with a
 //!   canonical pair order so that results are bit-for-bit reproducible.
+//!
+//! ```
+//! use atoms::Structure;
+//! use curvhop_potentials::{LennardJones, Potential};
+//!
+//! // A Lennard-Jones dimer (ε = σ = 1) at r = 1.2 σ: E = 4(r⁻¹² − r⁻⁶),
+//! // and the force on each atom is −dE/dr along the bond.
+//! let r: f64 = 1.2;
+//! let dimer = Structure::new(vec![18, 18], vec![[0.0; 3], [r, 0.0, 0.0]]);
+//! let mut forces = vec![[0.0; 3]; 2];
+//! let energy = LennardJones::default().energy_forces(&dimer, &mut forces)?;
+//! assert!((energy - 4.0 * (r.powi(-12) - r.powi(-6))).abs() < 1e-12);
+//! let de_dr = 4.0 * (-12.0 * r.powi(-13) + 6.0 * r.powi(-7));
+//! assert!((forces[1][0] + de_dr).abs() < 1e-12 && (forces[0][0] - de_dr).abs() < 1e-12);
+//! # Ok::<(), curvhop_potentials::PotentialError>(())
+//! ```
 
 use atoms::Structure;
 

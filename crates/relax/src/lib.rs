@@ -4,7 +4,7 @@
 //! The optimizers work on the free atoms' coordinates only, so atoms marked
 //! fixed in [`Structure::fixed`] never move: their positions are never
 //! written, not even with a zero step. Each optimizer is a state with a step
-//! function (as in argmin); an [`Objective`] wraps the potential, writes the
+//! function (as in argmin); an `Objective` wraps the potential, writes the
 //! free coordinates into a working structure and counts energy evaluations.
 //! Buffers are allocated once per relaxation, so the step loop does not
 //! allocate (basin hopping spends nearly all its time there).
