@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use atoms::Structure;
+use curvhop_atoms::Structure;
 use serde_json::Value;
 
 use crate::common::{curvhop, data};
@@ -14,7 +14,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn read(path: &Path) -> Structure {
-    match atoms::io::read_first(path) {
+    match curvhop_atoms::io::read_first(path) {
         Ok(s) => s,
         Err(e) => panic!("reading {}: {e}", path.display()),
     }

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use atoms::Structure;
+use curvhop_atoms::Structure;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
@@ -19,13 +19,14 @@ fn temporary(name: &str) -> PathBuf {
 }
 
 fn write(path: &Path, structure: &Structure) {
-    if let Err(error) = atoms::io::write_file_atomic(path, std::slice::from_ref(structure)) {
+    if let Err(error) = curvhop_atoms::io::write_file_atomic(path, std::slice::from_ref(structure))
+    {
         panic!("cannot write {}: {error}", path.display());
     }
 }
 
 fn read(path: &Path) -> Structure {
-    match atoms::io::read_first(path) {
+    match curvhop_atoms::io::read_first(path) {
         Ok(structure) => structure,
         Err(error) => panic!("cannot read {}: {error}", path.display()),
     }
@@ -195,7 +196,7 @@ fn the_step_limit_is_not_an_error() {
     assert_eq!(report["steps"], 3);
     assert!(report["fmax"].as_f64().unwrap_or(0.0) >= 1e-6);
     // The start and one frame per step, each with its energy.
-    let frames = atoms::io::read_file(&trajectory).unwrap_or_default();
+    let frames = curvhop_atoms::io::read_file(&trajectory).unwrap_or_default();
     assert_eq!(frames.len(), 4);
     assert_eq!(frames[0].energy(), report["initial_energy"].as_f64());
     assert_eq!(frames[3].energy(), report["energy"].as_f64());

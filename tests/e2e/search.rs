@@ -153,7 +153,8 @@ fn search_writes_every_output_file() {
             assert!(step.get(key).is_some(), "step {i} lacks {key}");
         }
     }
-    let minima = atoms::io::read_file(&out.join("minima.extxyz")).unwrap_or_else(|e| panic!("{e}"));
+    let minima =
+        curvhop_atoms::io::read_file(&out.join("minima.extxyz")).unwrap_or_else(|e| panic!("{e}"));
     let energies: Vec<f64> = minima.iter().filter_map(|m| m.energy()).collect();
     assert_eq!(energies.len(), minima.len());
     assert!(

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use atoms::Structure;
+use curvhop_atoms::Structure;
 
 use crate::common::{curvhop, data};
 
@@ -16,13 +16,14 @@ fn temporary(name: &str) -> PathBuf {
 }
 
 fn write(path: &Path, structure: &Structure) {
-    if let Err(error) = atoms::io::write_file_atomic(path, std::slice::from_ref(structure)) {
+    if let Err(error) = curvhop_atoms::io::write_file_atomic(path, std::slice::from_ref(structure))
+    {
         panic!("cannot write {}: {error}", path.display());
     }
 }
 
 fn read(path: &Path) -> Structure {
-    match atoms::io::read_first(path) {
+    match curvhop_atoms::io::read_first(path) {
         Ok(structure) => structure,
         Err(error) => panic!("cannot read {}: {error}", path.display()),
     }

@@ -111,7 +111,7 @@ fn xtb_available() -> bool {
 /// The program's energy (Hartree) and gradient (Hartree/Bohr) for `file`,
 /// written as plain XYZ with every digit the extended XYZ file has.
 fn program(file: &Path, flags: &[&str]) -> (f64, Vec<[f64; 3]>) {
-    let structure = match atoms::io::read_first(file) {
+    let structure = match curvhop_atoms::io::read_first(file) {
         Ok(structure) => structure,
         Err(error) => panic!("{error}"),
     };
