@@ -44,14 +44,12 @@ pub enum ReadError {
         message: String,
     },
     /// The file could not be opened or read.
-    // The OS message is the source, so `{error:#}` prints it once.
-    #[error("cannot read {}", path.display())]
+    #[error("cannot read {}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// The operating system's error.
-        #[source]
-        source: io::Error,
+        error: io::Error,
     },
 }
 
@@ -150,9 +148,9 @@ pub fn parse(text: &str, source: &str) -> Result<Vec<Structure>, ReadError> {
 
 /// Read every frame of the (extended) XYZ file at `path`.
 pub fn read_file(path: &Path) -> Result<Vec<Structure>, ReadError> {
-    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+    let bytes = std::fs::read(path).map_err(|error| ReadError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     let name = path.display().to_string();
     match String::from_utf8(bytes) {

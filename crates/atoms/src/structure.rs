@@ -30,7 +30,7 @@ pub enum StructureError {
     },
     /// A periodic axis without a usable cell.
     #[error("periodic boundary conditions need a cell: {0}")]
-    Cell(#[from] CellError),
+    Cell(CellError),
     /// Periodic boundaries requested without any cell.
     #[error("axis {axis} is periodic but the structure has no cell")]
     PeriodicWithoutCell {
@@ -51,6 +51,14 @@ pub enum StructureError {
         /// The atom's index.
         index: usize,
     },
+}
+
+// Wrapped errors are part of the message, not a `source()`, so a chain
+// printed with `{:#}` says each thing once (one policy in every crate).
+impl From<CellError> for StructureError {
+    fn from(error: CellError) -> Self {
+        StructureError::Cell(error)
+    }
 }
 
 /// A value in a structure's info map (the key=value pairs of an extended XYZ comment line).

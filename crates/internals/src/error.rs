@@ -79,10 +79,10 @@ impl fmt::Display for Degeneracy {
 pub enum InternalsError {
     /// The structure itself is inconsistent (array lengths, unknown element, cell).
     #[error("invalid structure: {0}")]
-    Structure(#[from] StructureError),
+    Structure(StructureError),
     /// The cell cannot be used for periodic images.
     #[error("invalid cell: {0}")]
-    Cell(#[from] CellError),
+    Cell(CellError),
     /// A structure with a different number of atoms than the coordinates were built for.
     #[error("the coordinates were built for {expected} atoms but the structure has {found}")]
     AtomCount {
@@ -145,4 +145,18 @@ pub enum InternalsError {
         /// What is degenerate.
         reason: Degeneracy,
     },
+}
+
+// Wrapped errors are part of the message, not a `source()`, so a chain
+// printed with `{:#}` says each thing once (one policy in every crate).
+impl From<StructureError> for InternalsError {
+    fn from(error: StructureError) -> Self {
+        InternalsError::Structure(error)
+    }
+}
+
+impl From<CellError> for InternalsError {
+    fn from(error: CellError) -> Self {
+        InternalsError::Cell(error)
+    }
 }

@@ -20,7 +20,7 @@ use crate::select::{Selection, SelectionError};
 pub enum ClassifyError {
     /// A molecule selection is bad.
     #[error("molecule selection: {0}")]
-    Selection(#[from] SelectionError),
+    Selection(SelectionError),
     /// An atom belongs to two molecules.
     #[error("atom {atom} is in two molecule selections")]
     Overlap {
@@ -29,7 +29,7 @@ pub enum ClassifyError {
     },
     /// Bonds could not be found (unusable cell, coincident atoms …).
     #[error("connectivity: {0}")]
-    Connectivity(#[from] internals::InternalsError),
+    Connectivity(internals::InternalsError),
     /// The structure has a different number of atoms than the reference.
     #[error("structure has {found} atoms, the reference {expected}")]
     AtomCount {
@@ -41,6 +41,20 @@ pub enum ClassifyError {
     /// The bond tolerance is not a finite number ≥ 0.
     #[error("bond tolerance {0} Å: expected a finite number ≥ 0")]
     Tolerance(f64),
+}
+
+// Wrapped errors are part of the message, not a `source()`, so a chain
+// printed with `{:#}` says each thing once (one policy in every crate).
+impl From<SelectionError> for ClassifyError {
+    fn from(error: SelectionError) -> Self {
+        ClassifyError::Selection(error)
+    }
+}
+
+impl From<internals::InternalsError> for ClassifyError {
+    fn from(error: internals::InternalsError) -> Self {
+        ClassifyError::Connectivity(error)
+    }
 }
 
 /// Elements whose compounds are covalent molecules: H, B, C, N, O, F, Si, P,

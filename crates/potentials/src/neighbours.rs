@@ -15,8 +15,8 @@ use atoms::{Cell, Structure};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum NeighbourError {
     /// The cell is unusable for the periodic axes (singular, zero vector).
-    #[error(transparent)]
-    Cell(#[from] atoms::CellError),
+    #[error("{0}")]
+    Cell(atoms::CellError),
     /// A periodic axis without a cell.
     #[error("axis {axis} is periodic but the structure has no cell")]
     PeriodicWithoutCell {
@@ -35,6 +35,14 @@ pub enum NeighbourError {
         /// How many images would be needed.
         images: usize,
     },
+}
+
+// Wrapped errors are part of the message, not a `source()`, so a chain
+// printed with `{:#}` says each thing once (one policy in every crate).
+impl From<atoms::CellError> for NeighbourError {
+    fn from(error: atoms::CellError) -> Self {
+        NeighbourError::Cell(error)
+    }
 }
 
 /// One listed pair: atom `i`, atom `j` displaced by the lattice vector

@@ -223,7 +223,7 @@ impl RelaxOptions {
 pub enum RelaxError {
     /// The starting structure is inconsistent.
     #[error("invalid starting structure: {0}")]
-    Structure(#[from] StructureError),
+    Structure(StructureError),
     /// An option has an unusable value.
     #[error("relax option `{key}` = {value}: expected {expected}")]
     InvalidOption {
@@ -235,12 +235,12 @@ pub enum RelaxError {
         expected: &'static str,
     },
     /// The potential failed.
-    #[error("energy evaluation {evaluation} failed: {source}")]
+    #[error("energy evaluation {evaluation} failed: {error}")]
     Potential {
         /// Which evaluation (1 is the starting structure).
         evaluation: usize,
         /// The potential's error.
-        source: PotentialError,
+        error: PotentialError,
     },
     /// The energy or a force came out NaN or infinite.
     #[error("energy evaluation {evaluation} gave a non-finite {what} (step {step})")]
@@ -284,6 +284,14 @@ pub enum RelaxError {
         /// The optimizer step.
         step: usize,
     },
+}
+
+// Wrapped errors are part of the message, not a `source()`, so a chain
+// printed with `{:#}` says each thing once (one policy in every crate).
+impl From<StructureError> for RelaxError {
+    fn from(error: StructureError) -> Self {
+        RelaxError::Structure(error)
+    }
 }
 
 /// The outcome of a relaxation.
@@ -487,7 +495,7 @@ impl<'a> Objective<'a> {
                 },
                 source => RelaxError::Potential {
                     evaluation: self.evaluations,
-                    source,
+                    error: source,
                 },
             })?;
         if !energy.is_finite() {

@@ -38,13 +38,13 @@ use relax::{RelaxError, RelaxOptions};
 pub enum SearchError {
     /// The starting structure could not be relaxed.
     #[error("relaxing the starting structure: {0}")]
-    Start(#[source] RelaxError),
+    Start(RelaxError),
     /// Molecules could not be classified.
     #[error("dissociation check: {0}")]
-    Classify(#[from] ClassifyError),
+    Classify(ClassifyError),
     /// The minima store failed.
     #[error("minima store: {0}")]
-    Store(#[from] StoreError),
+    Store(StoreError),
     /// An observer failed (e.g. an output file could not be written).
     #[error("{0}")]
     Observer(ObserverError),
@@ -64,6 +64,20 @@ pub enum SearchError {
         /// The last step's reason.
         last: String,
     },
+}
+
+// Wrapped errors are part of the message, not a `source()`, so a chain
+// printed with `{:#}` says each thing once (one policy in every crate).
+impl From<ClassifyError> for SearchError {
+    fn from(error: ClassifyError) -> Self {
+        SearchError::Classify(error)
+    }
+}
+
+impl From<StoreError> for SearchError {
+    fn from(error: StoreError) -> Self {
+        SearchError::Store(error)
+    }
 }
 
 /// Consecutive worker deaths after which a search stops, unless set otherwise.
@@ -407,7 +421,7 @@ impl Shared<'_> {
                         Err(error) => {
                             outcome.worker_died = matches!(
                                 &error,
-                                RelaxError::Potential { source, .. } if source.is_worker_death()
+                                RelaxError::Potential { error, .. } if error.is_worker_death()
                             );
                             outcome.error = Some(format!("relaxation: {error}"));
                         }

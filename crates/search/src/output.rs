@@ -39,12 +39,12 @@ pub const CHECKPOINT_FILE: &str = "checkpoint.json";
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The operating system's error.
-        source: io::Error,
+        error: io::Error,
     },
     /// A new search would overwrite an old one.
     #[error(
@@ -82,9 +82,9 @@ pub enum OutputError {
 }
 
 fn io_error(path: &Path) -> impl Fn(io::Error) -> OutputError + '_ {
-    move |source| OutputError::Io {
+    move |error| OutputError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     }
 }
 
@@ -229,7 +229,7 @@ impl RunDirectory {
         let Some(file) = self.steps.as_mut() else {
             return Err(OutputError::Io {
                 path: path.clone(),
-                source: io::Error::other("steps log not open"),
+                error: io::Error::other("steps log not open"),
             });
         };
         file.write_all(&self.pending).map_err(io_error(path))?;
