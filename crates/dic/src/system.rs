@@ -919,17 +919,14 @@ impl CoordinateSystem {
             let mut trial_x = x.clone();
             // The factorization at the start serves while x is the start.
             let start_factor = if done == 0.0 { first } else { None };
-            let outcome = self.newton(
-                index,
-                block,
-                &mut trial_x,
-                &tracked,
-                &target,
-                &held,
-                &held_target,
-                tolerance,
-                start_factor,
-            );
+            let goal = NewtonGoal {
+                target: &target,
+                held: &held,
+                held_target: &held_target,
+                residual_tolerance: tolerance.0,
+                step_tolerance: tolerance.1,
+            };
+            let outcome = self.newton(index, block, &mut trial_x, &tracked, &goal, start_factor);
             match outcome {
                 Ok((used, residual, reached)) => {
                     iterations += used;
@@ -977,12 +974,16 @@ impl CoordinateSystem {
         block: &Block,
         positions: &mut [[f64; 3]],
         from: &Tracked,
-        target: &[f64],
-        held: &[usize],
-        held_target: &[f64],
-        (residual_tolerance, step_tolerance): (f64, f64),
+        goal: &NewtonGoal<'_>,
         first: Option<&Factor>,
     ) -> Result<(usize, f64, Tracked), Failure> {
+        let NewtonGoal {
+            target,
+            held,
+            held_target,
+            residual_tolerance,
+            step_tolerance,
+        } = *goal;
         let options = &self.back_transform;
         let residual_of = |t: &Tracked| -> Vec<f64> {
             let mut r: Vec<f64> = target.iter().zip(&t.values).map(|(a, b)| a - b).collect();
@@ -1068,4 +1069,17 @@ pub fn free_fragments(
     Ok(Connectivity::build(structure, &internals)?
         .fragments()
         .to_vec())
+}
+
+/// Where one Newton solve of the back-transformation is going: the DIC
+/// values `target`, the held (constrained) primitives `held` at the values
+/// `held_target`, and when it has arrived (largest residual below
+/// `residual_tolerance`, last Cartesian step below `step_tolerance`, Å).
+#[derive(Clone, Copy)]
+struct NewtonGoal<'a> {
+    target: &'a [f64],
+    held: &'a [usize],
+    held_target: &'a [f64],
+    residual_tolerance: f64,
+    step_tolerance: f64,
 }
