@@ -647,6 +647,49 @@ fn parse_frame(
     atom_lines: &[&str],
 ) -> Result<Structure, ReadError> {
     let comment_line = comment_index + 1;
+    let header = parse_comment(context, comment, comment_line)?;
+    let cell = header.cell(context, comment_line)?;
+    let pbc = header.pbc(context, comment_line)?;
+    let (properties, strict) = header.properties(context, comment_line)?;
+    let columns = read_columns(context, comment_line, &properties, strict, atom_lines)?;
+    let PerAtomColumns {
+        numbers,
+        positions,
+        fixed,
+        tags,
+        arrays,
+    } = assemble_columns(context, comment_line, &properties, columns)?;
+    let structure = Structure {
+        numbers,
+        positions,
+        cell,
+        pbc,
+        fixed,
+        tags,
+        info: header.info,
+        arrays,
+    };
+    structure
+        .validate()
+        .map_err(|error| context.error(comment_line, error.to_string()))?;
+    Ok(structure)
+}
+
+/// The comment line of a frame: its info pairs and the three keys that
+/// describe the frame itself, still untyped.
+struct Header {
+    info: BTreeMap<String, InfoValue>,
+    lattice: Option<InfoValue>,
+    pbc: Option<InfoValue>,
+    properties: Option<InfoValue>,
+}
+
+/// Split a comment line into key=value pairs (or a plain comment).
+fn parse_comment(
+    context: &Context,
+    comment: &str,
+    comment_line: usize,
+) -> Result<Header, ReadError> {
     let mut info: BTreeMap<String, InfoValue> = BTreeMap::new();
     let mut lattice: Option<InfoValue> = None;
     let mut pbc_value: Option<InfoValue> = None;
@@ -673,63 +716,107 @@ fn parse_frame(
         info.insert("comment".into(), InfoValue::Str(comment.trim().to_string()));
     }
 
-    let cell = match &lattice {
-        None => None,
-        Some(value) => {
-            let numbers: Option<Vec<f64>> = match value {
-                InfoValue::RealArray(v) => Some(v.clone()),
-                InfoValue::IntArray(v) => Some(v.iter().map(|&x| x as f64).collect()),
-                _ => None,
-            };
-            match numbers {
-                Some(v) if v.len() == 9 && v.iter().all(|x| x.is_finite()) => {
-                    if v.iter().all(|&x| x == 0.0) {
-                        None
-                    } else {
-                        Some(Cell::new([
-                            [v[0], v[1], v[2]],
-                            [v[3], v[4], v[5]],
-                            [v[6], v[7], v[8]],
-                        ]))
+    Ok(Header {
+        info,
+        lattice,
+        pbc: pbc_value,
+        properties: properties_value,
+    })
+}
+
+impl Header {
+    /// The cell of `Lattice` (none when absent or all zeros, as ASE writes it).
+    fn cell(&self, context: &Context, comment_line: usize) -> Result<Option<Cell>, ReadError> {
+        Ok(match &self.lattice {
+            None => None,
+            Some(value) => {
+                let numbers: Option<Vec<f64>> = match value {
+                    InfoValue::RealArray(v) => Some(v.clone()),
+                    InfoValue::IntArray(v) => Some(v.iter().map(|&x| x as f64).collect()),
+                    _ => None,
+                };
+                match numbers {
+                    Some(v) if v.len() == 9 && v.iter().all(|x| x.is_finite()) => {
+                        if v.iter().all(|&x| x == 0.0) {
+                            None
+                        } else {
+                            Some(Cell::new([
+                                [v[0], v[1], v[2]],
+                                [v[3], v[4], v[5]],
+                                [v[6], v[7], v[8]],
+                            ]))
+                        }
                     }
-                }
-                _ => {
-                    return Err(context.error(
+                    _ => {
+                        return Err(context.error(
                         comment_line,
                         "Lattice must be nine finite numbers in quotes, \"ax ay az bx by bz cx cy cz\" (Å)",
                     ));
+                    }
                 }
             }
-        }
-    };
-    let pbc = match &pbc_value {
-        None => [lattice.is_some(); 3],
-        Some(InfoValue::Bool(b)) => [*b; 3],
-        Some(InfoValue::BoolArray(v)) if v.len() == 3 => [v[0], v[1], v[2]],
-        Some(InfoValue::IntArray(v)) if v.len() == 3 => [v[0] != 0, v[1] != 0, v[2] != 0],
-        Some(_) => {
-            return Err(context.error(
-                comment_line,
-                "pbc must be three logicals in quotes, e.g. pbc=\"T T F\"",
-            ));
-        }
-    };
-    let (properties, strict) = match &properties_value {
-        None => (
-            parse_properties("species:S:1:pos:R:3").map_err(|m| context.error(comment_line, m))?,
-            false,
-        ),
-        Some(InfoValue::Str(spec)) => (
-            parse_properties(spec).map_err(|m| context.error(comment_line, m))?,
-            true,
-        ),
-        Some(_) => {
-            return Err(context.error(
+        })
+    }
+
+    /// Periodicity per axis: `pbc`, or periodic along all axes when a `Lattice` is given.
+    fn pbc(&self, context: &Context, comment_line: usize) -> Result<[bool; 3], ReadError> {
+        Ok(match &self.pbc {
+            None => [self.lattice.is_some(); 3],
+            Some(InfoValue::Bool(b)) => [*b; 3],
+            Some(InfoValue::BoolArray(v)) if v.len() == 3 => [v[0], v[1], v[2]],
+            Some(InfoValue::IntArray(v)) if v.len() == 3 => [v[0] != 0, v[1] != 0, v[2] != 0],
+            Some(_) => {
+                return Err(context.error(
+                    comment_line,
+                    "pbc must be three logicals in quotes, e.g. pbc=\"T T F\"",
+                ));
+            }
+        })
+    }
+
+    /// The column layout and whether it was given (strict) or is plain XYZ's
+    /// `species pos` with extra columns ignored.
+    fn properties(
+        &self,
+        context: &Context,
+        comment_line: usize,
+    ) -> Result<(Vec<Property>, bool), ReadError> {
+        Ok(match &self.properties {
+            None => (
+                parse_properties("species:S:1:pos:R:3")
+                    .map_err(|m| context.error(comment_line, m))?,
+                false,
+            ),
+            Some(InfoValue::Str(spec)) => (
+                parse_properties(spec).map_err(|m| context.error(comment_line, m))?,
+                true,
+            ),
+            Some(_) => {
+                return Err(context.error(
                 comment_line,
                 "Properties must be name:type:columns triplets, e.g. Properties=species:S:1:pos:R:3",
             ));
-        }
-    };
+            }
+        })
+    }
+}
+
+/// The parsed columns of every atom line, in `Properties` order, with the
+/// atomic numbers of a `species` column.
+struct Columns {
+    atoms: usize,
+    data: Vec<ColumnData>,
+    numbers_from_species: Vec<u8>,
+}
+
+/// Read the atom lines column by column, checking each word against its property's type.
+fn read_columns(
+    context: &Context,
+    comment_line: usize,
+    properties: &[Property],
+    strict: bool,
+    atom_lines: &[&str],
+) -> Result<Columns, ReadError> {
     let total_columns: usize = properties.iter().map(|p| p.columns).sum();
 
     let n = atom_lines.len();
@@ -820,6 +907,36 @@ fn parse_frame(
         }
     }
 
+    Ok(Columns {
+        atoms: n,
+        data,
+        numbers_from_species,
+    })
+}
+
+/// The per-atom fields of a structure, built from its columns.
+struct PerAtomColumns {
+    numbers: Vec<u8>,
+    positions: Vec<[f64; 3]>,
+    fixed: Vec<bool>,
+    tags: Vec<i32>,
+    arrays: BTreeMap<String, PerAtom>,
+}
+
+/// Turn the columns into the structure's fields: `pos`, `Z` (over
+/// `species`, as in ASE), `tags` and `move_mask` are typed fields, the rest
+/// per-atom arrays.
+fn assemble_columns(
+    context: &Context,
+    comment_line: usize,
+    properties: &[Property],
+    columns: Columns,
+) -> Result<PerAtomColumns, ReadError> {
+    let Columns {
+        atoms: n,
+        data,
+        numbers_from_species,
+    } = columns;
     let mut numbers = numbers_from_species;
     let mut positions: Vec<[f64; 3]> = Vec::new();
     let mut fixed = vec![false; n];
@@ -891,20 +1008,13 @@ fn parse_frame(
             }
         }
     }
-    let structure = Structure {
+    Ok(PerAtomColumns {
         numbers,
         positions,
-        cell,
-        pbc,
         fixed,
         tags,
-        info,
         arrays,
-    };
-    structure
-        .validate()
-        .map_err(|error| context.error(comment_line, error.to_string()))?;
-    Ok(structure)
+    })
 }
 
 // ---------------------------------------------------------------------- writer

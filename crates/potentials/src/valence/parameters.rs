@@ -101,7 +101,10 @@ pub struct UffType {
 
 // One row of Rappé et al.'s Table 1, in the table's column order: the rows
 // below read like the paper, which an options struct would not.
-#[expect(clippy::too_many_arguments, reason = "a table row in the paper's column order")]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a table row in the paper's column order"
+)]
 const fn uff(
     label: &'static str,
     number: u8,
