@@ -79,7 +79,7 @@ use self::geometry::{
 };
 use self::parameters::KCAL_PER_MOL;
 use self::parameters::{LINEARITY_END_DEGREES, LINEARITY_START_DEGREES};
-use self::topology::{Arm, Images, Topology, bond_vector};
+use self::topology::{Arm, Bend, Images, Inversion, Topology, Torsion, bond_vector};
 use crate::{Potential, PotentialError, check_buffer};
 
 /// Options of the valence model (the `[potential]` table with `kind = "valence"`).
@@ -276,153 +276,14 @@ impl Valence {
         let topology = &self.topology;
         let mut energy = ValenceEnergy::default();
 
-        // Bond vectors, their switches and dE/d(bond vector).
-        let nb = topology.bonds.len();
-        let mut vectors = Vec::with_capacity(nb);
-        let mut lengths = Vec::with_capacity(nb);
-        let mut shifts = Vec::with_capacity(nb);
-        let mut switches = Vec::with_capacity(nb);
-        let mut gradient = vec![[0.0; 3]; nb];
-        for (b, bond) in topology.bonds.iter().enumerate() {
-            let (d, shift) = bond_vector(positions, bond.i, bond.j, images.as_ref());
-            let r = dot(d, d).sqrt();
-            let (s, ds) = switch_down(
-                r,
-                bond.length + self.options.break_start,
-                bond.length + self.options.break_end,
-            );
-            let x = r - bond.length;
-            let e1 = (-bond.alpha * x).exp();
-            let binding = 2.0 * e1 - e1 * e1;
-            let binding_slope = 2.0 * bond.alpha * (e1 * e1 - e1);
-            energy.stretch += bond.depth * (1.0 - s * binding);
-            let de_dr = -bond.depth * (ds * binding + s * binding_slope);
-            gradient[b] = scale(de_dr / r, d);
-            vectors.push(d);
-            lengths.push(r);
-            shifts.push(shift);
-            switches.push((s, ds));
-        }
-        let arm = |a: Arm| -> [f64; 3] { scale(a.sign, vectors[a.bond]) };
-        // d(s of the arm's bond)/d(arm vector).
-        let switch_gradient = |a: Arm| -> [f64; 3] {
-            let (_, ds) = switches[a.bond];
-            scale(a.sign * ds / lengths[a.bond], vectors[a.bond])
-        };
-        let add = |gradient: &mut [[f64; 3]], a: Arm, g: [f64; 3]| {
-            add_to(&mut gradient[a.bond], scale(a.sign, g));
-        };
-
-        // Bends.
-        for bend in &topology.bends {
-            let [au, av] = bend.arms;
-            let (su, sv) = (switches[au.bond].0, switches[av.bond].0);
-            let weight = su * sv;
-            if weight == 0.0 {
-                continue;
-            }
-            let (c, dcu, dcv) = cos_angle(arm(au), arm(av));
-            let (f, slope) = if bend.linear {
-                (bend.force_constant * (1.0 + c), bend.force_constant)
-            } else {
-                let c0 = bend.angle.cos();
-                let coefficient = bend.force_constant / (2.0 * bend.angle.sin().powi(2));
-                let delta = c - c0;
-                (coefficient * delta * delta, 2.0 * coefficient * delta)
-            };
-            energy.bend += weight * f;
-            let mut gu = scale(weight * slope, dcu);
-            add_to(&mut gu, scale(f * sv, switch_gradient(au)));
-            let mut gv = scale(weight * slope, dcv);
-            add_to(&mut gv, scale(f * su, switch_gradient(av)));
-            add(&mut gradient, au, gu);
-            add(&mut gradient, av, gv);
-        }
-
-        // Torsions.
-        let (lin_start, lin_end) = self.linearity;
-        for torsion in &topology.torsions {
-            let [a1, a2, a3] = torsion.arms;
-            let (s1, s2, s3) = (
-                switches[a1.bond].0,
-                switches[a2.bond].0,
-                switches[a3.bond].0,
-            );
-            let bonds_weight = s1 * s2 * s3;
-            if bonds_weight == 0.0 {
-                continue;
-            }
-            let (b1, b2, b3) = (arm(a1), arm(a2), arm(a3));
-            let (minus_b1, minus_b2) = (scale(-1.0, b1), scale(-1.0, b2));
-            let (g1, dg1_p, dg1_q) = linearity_switch(minus_b1, b2, lin_start, lin_end);
-            let (g2, dg2_p, dg2_q) = linearity_switch(minus_b2, b3, lin_start, lin_end);
-            let weight = bonds_weight * g1 * g2;
-            if weight == 0.0 {
-                continue;
-            }
-            let (c, dc1, dc2, dc3) = cos_dihedral(b1, b2, b3);
-            let (t, dt) = chebyshev(torsion.periodicity, c);
-            let half = 0.5 * torsion.barrier;
-            let f = half * (1.0 - torsion.phase * t);
-            let slope = -half * torsion.phase * dt;
-            energy.torsion += weight * f;
-            // d(weight)/d(b1), d(b2), d(b3).
-            let g12 = g1 * g2;
-            let mut w1 = scale(s2 * s3 * g12, switch_gradient(a1));
-            add_to(&mut w1, scale(-bonds_weight * g2, dg1_p));
-            let mut w2 = scale(s1 * s3 * g12, switch_gradient(a2));
-            add_to(&mut w2, scale(bonds_weight * g2, dg1_q));
-            add_to(&mut w2, scale(-bonds_weight * g1, dg2_p));
-            let mut w3 = scale(s1 * s2 * g12, switch_gradient(a3));
-            add_to(&mut w3, scale(bonds_weight * g1, dg2_q));
-            let ws = weight * slope;
-            let mut grad1 = scale(ws, dc1);
-            add_to(&mut grad1, scale(f, w1));
-            let mut grad2 = scale(ws, dc2);
-            add_to(&mut grad2, scale(f, w2));
-            let mut grad3 = scale(ws, dc3);
-            add_to(&mut grad3, scale(f, w3));
-            add(&mut gradient, a1, grad1);
-            add(&mut gradient, a2, grad2);
-            add(&mut gradient, a3, grad3);
-        }
-
-        // Inversions.
-        for inversion in &topology.inversions {
-            let [aa, ab, ac] = inversion.arms;
-            let (sa, sb, sc) = (
-                switches[aa.bond].0,
-                switches[ab.bond].0,
-                switches[ac.bond].0,
-            );
-            let bonds_weight = sa * sb * sc;
-            if bonds_weight == 0.0 {
-                continue;
-            }
-            let (va, vb, vc) = (arm(aa), arm(ab), arm(ac));
-            let (g, dg_a, dg_b) = linearity_switch(va, vb, lin_start, lin_end);
-            let weight = bonds_weight * g;
-            if weight == 0.0 {
-                continue;
-            }
-            let (sine, dfa, dfb, dfc) = sin_out_of_plane(va, vb, vc);
-            let delta = sine - inversion.reference;
-            let f = 0.5 * inversion.force_constant * delta * delta;
-            let slope = inversion.force_constant * delta;
-            energy.inversion += weight * f;
-            let ws = weight * slope;
-            let mut grad_a = scale(ws, dfa);
-            add_to(&mut grad_a, scale(f * sb * sc * g, switch_gradient(aa)));
-            add_to(&mut grad_a, scale(f * bonds_weight, dg_a));
-            let mut grad_b = scale(ws, dfb);
-            add_to(&mut grad_b, scale(f * sa * sc * g, switch_gradient(ab)));
-            add_to(&mut grad_b, scale(f * bonds_weight, dg_b));
-            let mut grad_c = scale(ws, dfc);
-            add_to(&mut grad_c, scale(f * sa * sb * g, switch_gradient(ac)));
-            add(&mut gradient, aa, grad_a);
-            add(&mut gradient, ab, grad_b);
-            add(&mut gradient, ac, grad_c);
-        }
+        let (stretch, mut bonds) = self.stretch_terms(positions, images.as_ref());
+        energy.stretch = stretch;
+        energy.bend = bend_terms(&topology.bends, &mut bonds);
+        energy.torsion = torsion_terms(&topology.torsions, self.linearity, &mut bonds);
+        energy.inversion = inversion_terms(&topology.inversions, self.linearity, &mut bonds);
+        let BondTerms {
+            shifts, gradient, ..
+        } = bonds;
 
         // Scatter bond-vector gradients: the vector is r_j − r_i.
         for (b, bond) in topology.bonds.iter().enumerate() {
@@ -444,6 +305,47 @@ impl Valence {
             });
         }
         Ok(energy)
+    }
+
+    /// The Morse stretches with their breaking switches: their energy (eV)
+    /// and the bond vectors, switches and dE/d(bond vector) the angle terms
+    /// build on.
+    fn stretch_terms(&self, positions: &[[f64; 3]], images: Option<&Images>) -> (f64, BondTerms) {
+        let mut energy = 0.0;
+        let nb = self.topology.bonds.len();
+        let mut vectors = Vec::with_capacity(nb);
+        let mut lengths = Vec::with_capacity(nb);
+        let mut shifts = Vec::with_capacity(nb);
+        let mut switches = Vec::with_capacity(nb);
+        let mut gradient = vec![[0.0; 3]; nb];
+        for (b, bond) in self.topology.bonds.iter().enumerate() {
+            let (d, shift) = bond_vector(positions, bond.i, bond.j, images);
+            let r = dot(d, d).sqrt();
+            let (s, ds) = switch_down(
+                r,
+                bond.length + self.options.break_start,
+                bond.length + self.options.break_end,
+            );
+            let x = r - bond.length;
+            let e1 = (-bond.alpha * x).exp();
+            let binding = 2.0 * e1 - e1 * e1;
+            let binding_slope = 2.0 * bond.alpha * (e1 * e1 - e1);
+            energy += bond.depth * (1.0 - s * binding);
+            let de_dr = -bond.depth * (ds * binding + s * binding_slope);
+            gradient[b] = scale(de_dr / r, d);
+            vectors.push(d);
+            lengths.push(r);
+            shifts.push(shift);
+            switches.push((s, ds));
+        }
+        let bonds = BondTerms {
+            vectors,
+            lengths,
+            shifts,
+            switches,
+            gradient,
+        };
+        (energy, bonds)
     }
 
     /// The structure must have the reference's atoms in the reference's order.
@@ -612,6 +514,168 @@ impl Potential for Valence {
     ) -> Result<f64, PotentialError> {
         Ok(self.energy_terms(structure, forces)?.total())
     }
+}
+
+/// Per-bond quantities shared by the angle terms: bond vectors r_j − r_i
+/// (Å), lengths, periodic image shifts (cells), breaking switches (s, ds/dr) and the
+/// gradient dE/d(bond vector) (eV/Å) the terms add to.
+struct BondTerms {
+    vectors: Vec<[f64; 3]>,
+    lengths: Vec<f64>,
+    shifts: Vec<[i32; 3]>,
+    switches: Vec<(f64, f64)>,
+    gradient: Vec<[f64; 3]>,
+}
+
+impl BondTerms {
+    /// The vector of an arm (its bond's vector, oriented away from the centre).
+    fn arm(&self, a: Arm) -> [f64; 3] {
+        scale(a.sign, self.vectors[a.bond])
+    }
+
+    /// d(s of the arm's bond)/d(arm vector).
+    fn switch_gradient(&self, a: Arm) -> [f64; 3] {
+        let (_, ds) = self.switches[a.bond];
+        scale(a.sign * ds / self.lengths[a.bond], self.vectors[a.bond])
+    }
+
+    /// Add dE/d(arm vector) `g` to the arm's bond.
+    fn add(&mut self, a: Arm, g: [f64; 3]) {
+        add_to(&mut self.gradient[a.bond], scale(a.sign, g));
+    }
+}
+
+/// The bend terms (eV), switched off with their bonds.
+fn bend_terms(bends: &[Bend], bonds: &mut BondTerms) -> f64 {
+    let mut energy = 0.0;
+    for bend in bends {
+        let [au, av] = bend.arms;
+        let (su, sv) = (bonds.switches[au.bond].0, bonds.switches[av.bond].0);
+        let weight = su * sv;
+        if weight == 0.0 {
+            continue;
+        }
+        let (c, dcu, dcv) = cos_angle(bonds.arm(au), bonds.arm(av));
+        let (f, slope) = if bend.linear {
+            (bend.force_constant * (1.0 + c), bend.force_constant)
+        } else {
+            let c0 = bend.angle.cos();
+            let coefficient = bend.force_constant / (2.0 * bend.angle.sin().powi(2));
+            let delta = c - c0;
+            (coefficient * delta * delta, 2.0 * coefficient * delta)
+        };
+        energy += weight * f;
+        let mut gu = scale(weight * slope, dcu);
+        add_to(&mut gu, scale(f * sv, bonds.switch_gradient(au)));
+        let mut gv = scale(weight * slope, dcv);
+        add_to(&mut gv, scale(f * su, bonds.switch_gradient(av)));
+        bonds.add(au, gu);
+        bonds.add(av, gv);
+    }
+    energy
+}
+
+/// The torsion terms (eV), switched off with their bonds and near-linear angles.
+fn torsion_terms(torsions: &[Torsion], linearity: (f64, f64), bonds: &mut BondTerms) -> f64 {
+    let (lin_start, lin_end) = linearity;
+    let mut energy = 0.0;
+    for torsion in torsions {
+        let [a1, a2, a3] = torsion.arms;
+        let (s1, s2, s3) = (
+            bonds.switches[a1.bond].0,
+            bonds.switches[a2.bond].0,
+            bonds.switches[a3.bond].0,
+        );
+        let bonds_weight = s1 * s2 * s3;
+        if bonds_weight == 0.0 {
+            continue;
+        }
+        let (b1, b2, b3) = (bonds.arm(a1), bonds.arm(a2), bonds.arm(a3));
+        let (minus_b1, minus_b2) = (scale(-1.0, b1), scale(-1.0, b2));
+        let (g1, dg1_p, dg1_q) = linearity_switch(minus_b1, b2, lin_start, lin_end);
+        let (g2, dg2_p, dg2_q) = linearity_switch(minus_b2, b3, lin_start, lin_end);
+        let weight = bonds_weight * g1 * g2;
+        if weight == 0.0 {
+            continue;
+        }
+        let (c, dc1, dc2, dc3) = cos_dihedral(b1, b2, b3);
+        let (t, dt) = chebyshev(torsion.periodicity, c);
+        let half = 0.5 * torsion.barrier;
+        let f = half * (1.0 - torsion.phase * t);
+        let slope = -half * torsion.phase * dt;
+        energy += weight * f;
+        // d(weight)/d(b1), d(b2), d(b3).
+        let g12 = g1 * g2;
+        let mut w1 = scale(s2 * s3 * g12, bonds.switch_gradient(a1));
+        add_to(&mut w1, scale(-bonds_weight * g2, dg1_p));
+        let mut w2 = scale(s1 * s3 * g12, bonds.switch_gradient(a2));
+        add_to(&mut w2, scale(bonds_weight * g2, dg1_q));
+        add_to(&mut w2, scale(-bonds_weight * g1, dg2_p));
+        let mut w3 = scale(s1 * s2 * g12, bonds.switch_gradient(a3));
+        add_to(&mut w3, scale(bonds_weight * g1, dg2_q));
+        let ws = weight * slope;
+        let mut grad1 = scale(ws, dc1);
+        add_to(&mut grad1, scale(f, w1));
+        let mut grad2 = scale(ws, dc2);
+        add_to(&mut grad2, scale(f, w2));
+        let mut grad3 = scale(ws, dc3);
+        add_to(&mut grad3, scale(f, w3));
+        bonds.add(a1, grad1);
+        bonds.add(a2, grad2);
+        bonds.add(a3, grad3);
+    }
+    energy
+}
+
+/// The inversion (out-of-plane) terms (eV), switched off with their bonds and near-linear angles.
+fn inversion_terms(inversions: &[Inversion], linearity: (f64, f64), bonds: &mut BondTerms) -> f64 {
+    let (lin_start, lin_end) = linearity;
+    let mut energy = 0.0;
+    for inversion in inversions {
+        let [aa, ab, ac] = inversion.arms;
+        let (sa, sb, sc) = (
+            bonds.switches[aa.bond].0,
+            bonds.switches[ab.bond].0,
+            bonds.switches[ac.bond].0,
+        );
+        let bonds_weight = sa * sb * sc;
+        if bonds_weight == 0.0 {
+            continue;
+        }
+        let (va, vb, vc) = (bonds.arm(aa), bonds.arm(ab), bonds.arm(ac));
+        let (g, dg_a, dg_b) = linearity_switch(va, vb, lin_start, lin_end);
+        let weight = bonds_weight * g;
+        if weight == 0.0 {
+            continue;
+        }
+        let (sine, dfa, dfb, dfc) = sin_out_of_plane(va, vb, vc);
+        let delta = sine - inversion.reference;
+        let f = 0.5 * inversion.force_constant * delta * delta;
+        let slope = inversion.force_constant * delta;
+        energy += weight * f;
+        let ws = weight * slope;
+        let mut grad_a = scale(ws, dfa);
+        add_to(
+            &mut grad_a,
+            scale(f * sb * sc * g, bonds.switch_gradient(aa)),
+        );
+        add_to(&mut grad_a, scale(f * bonds_weight, dg_a));
+        let mut grad_b = scale(ws, dfb);
+        add_to(
+            &mut grad_b,
+            scale(f * sa * sc * g, bonds.switch_gradient(ab)),
+        );
+        add_to(&mut grad_b, scale(f * bonds_weight, dg_b));
+        let mut grad_c = scale(ws, dfc);
+        add_to(
+            &mut grad_c,
+            scale(f * sa * sb * g, bonds.switch_gradient(ac)),
+        );
+        bonds.add(aa, grad_a);
+        bonds.add(ab, grad_b);
+        bonds.add(ac, grad_c);
+    }
+    energy
 }
 
 #[cfg(test)]
