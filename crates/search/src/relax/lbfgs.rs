@@ -7,8 +7,10 @@
 //! the first). The step is scaled so that no atom moves more than max_step.
 //! A step that raises the energy by more than max_energy_rise is shortened
 //! tenfold up to [`BACKTRACKS`] times; if that fails the memory is dropped and
-//! steepest descent is tried the same way; if that fails too, the forces are
-//! inconsistent with the energy and the relaxation stops with an error.
+//! steepest descent is tried the same way; if that fails too, the relaxation
+//! stops with an error: shorter probe steps tell a singularity of the model
+//! (the forces match the energy, which falls into a pole faster than the
+//! shortest step can follow) from forces that do not match the energy.
 //! A pair with non-positive curvature sᵀy (uphill curvature, which would make
 //! H indefinite) also drops the memory, as does a direction that is not downhill.
 
@@ -16,6 +18,13 @@ use super::{Objective, Point, RelaxError, RelaxOptions, dot, largest_atom_norm};
 
 /// How often a rejected step is shortened tenfold before the memory is dropped.
 const BACKTRACKS: usize = 5;
+
+/// How many tenfold shorter steps [`Lbfgs::no_descent`] tries at most.
+const PROBES: usize = 10;
+
+/// Largest relative difference between an energy change and the forces'
+/// first-order prediction that counts as agreement.
+const CONSISTENT: f64 = 0.1;
 
 pub(super) struct Lbfgs {
     memory: usize,
@@ -125,6 +134,51 @@ impl Lbfgs {
         }
     }
 
+    /// Why even the shortest steepest-descent step, `10 · scale` times the
+    /// direction, went uphill: shorter steps, tenfold each, tell a pole of
+    /// the model (one of them lowers the energy by what the forces predict,
+    /// to [`CONSISTENT`]) from forces that do not match the energy (none
+    /// does, down to the energy's rounding). `longest` is the direction's
+    /// largest atom displacement (Å). Probe evaluations are counted.
+    fn no_descent(
+        &mut self,
+        objective: &mut Objective<'_>,
+        point: &Point,
+        mut scale: f64,
+        longest: f64,
+    ) -> Result<RelaxError, RelaxError> {
+        let slope = dot(&self.direction, &point.gradient);
+        let fmax = largest_atom_norm(&point.gradient);
+        let smallest_step = 10.0 * scale * longest;
+        // Energy changes below this are rounding (≈ 1e4 ulps of the energy).
+        let resolution = 1e-12 * point.energy.abs().max(1.0);
+        for _ in 0..PROBES {
+            let predicted = scale * slope;
+            if !(predicted.abs() > resolution) {
+                break;
+            }
+            for ((t, x), d) in self.trial.x.iter_mut().zip(&point.x).zip(&self.direction) {
+                *t = x + scale * d;
+            }
+            let energy = objective.evaluate(&self.trial.x, &mut self.trial.gradient)?;
+            let change = energy - point.energy;
+            if change < 0.0 && (change / predicted - 1.0).abs() <= CONSISTENT {
+                return Ok(RelaxError::Singularity {
+                    step: objective.step,
+                    fmax,
+                    energy: point.energy,
+                    smallest_step,
+                    probe_step: scale * longest,
+                });
+            }
+            scale *= 0.1;
+        }
+        Ok(RelaxError::NoDescent {
+            step: objective.step,
+            fmax,
+        })
+    }
+
     pub(super) fn step(
         &mut self,
         objective: &mut Objective<'_>,
@@ -157,10 +211,7 @@ impl Lbfgs {
                 scale *= 0.1;
             }
             if steepest {
-                return Err(RelaxError::NoDescent {
-                    step: objective.step,
-                    fmax: largest_atom_norm(&point.gradient),
-                });
+                return Err(self.no_descent(objective, point, scale, longest)?);
             }
             self.forget();
         }

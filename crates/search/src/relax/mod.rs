@@ -278,6 +278,29 @@ pub enum RelaxError {
         /// The largest free-atom force norm there (eV/Å).
         fmax: f64,
     },
+    /// No step the optimizer takes goes downhill, but a shorter one does, by
+    /// as much as the forces predict: they match the energy, which changes
+    /// too steeply for the optimizer to follow (a pole of the model, e.g. the
+    /// diverging charges of GFN-FF's electrostatics at a bond compressed to
+    /// about 40 % of its length). The relaxation has no minimum to reach.
+    #[error(
+        "the energy has a singularity at step {step}: {energy:.6e} eV with a largest force of \
+         {fmax:.3e} eV/Å; no step down to {smallest_step:.1e} Å goes downhill, but one of \
+         {probe_step:.1e} Å lowers the energy as the forces predict (the model is outside its \
+         domain here)"
+    )]
+    Singularity {
+        /// The optimizer step.
+        step: usize,
+        /// The largest free-atom force norm there (eV/Å).
+        fmax: f64,
+        /// The energy there (eV).
+        energy: f64,
+        /// The shortest step the optimizer tried (Å, largest atom displacement).
+        smallest_step: f64,
+        /// The shorter step that went downhill as predicted (Å, largest atom displacement).
+        probe_step: f64,
+    },
     /// The BFGS Hessian became unusable (non-finite entries or a zero eigenvalue).
     #[error("BFGS Hessian became singular or non-finite at step {step}")]
     SingularHessian {

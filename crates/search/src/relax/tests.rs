@@ -338,6 +338,60 @@ fn forces_that_contradict_the_energy_stop_lbfgs() {
     assert!(matches!(error, RelaxError::NoDescent { .. }), "{error}");
 }
 
+/// A dimer with an attracting pole: E = −c / (r − r₀) for r > r₀ (and its
+/// mirror image inside), with exact forces. Steepest descent from r > r₀
+/// runs into the pole, as L-BFGS does into the singular charges of GFN-FF's
+/// electrostatics when a bond is compressed to about 40 % of its length.
+struct Pole {
+    strength: f64,
+    r0: f64,
+}
+
+impl Potential for Pole {
+    fn name(&self) -> &str {
+        "pole"
+    }
+
+    fn energy_forces(
+        &self,
+        structure: &Structure,
+        forces: &mut [[f64; 3]],
+    ) -> Result<f64, PotentialError> {
+        check_buffer(structure, forces)?;
+        let [a, b] = [structure.positions[0], structure.positions[1]];
+        let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let gap = r - self.r0;
+        // dE/dr = c / gap²; the force on b is −dE/dr along the bond.
+        let slope = self.strength / (gap * gap);
+        for c in 0..3 {
+            forces[1][c] = -slope * d[c] / r;
+            forces[0][c] = -forces[1][c];
+        }
+        Ok(-self.strength / gap)
+    }
+}
+
+#[test]
+fn a_pole_of_the_energy_is_named_a_singularity_not_inconsistent_forces() {
+    let model = Pole {
+        strength: 1.0,
+        r0: 0.5,
+    };
+    // From this start the descent stops within reach of the probe (from
+    // some others, straight at the pole, it lands on it within rounding:
+    // a non-finite energy, or forces of 1e31 that no step resolves).
+    let start = Structure::new(vec![1, 1], vec![[0.0; 3], [0.85, 0.0, 0.0]]);
+    let options = options(OptimizerKind::Lbfgs, 1e-3);
+    let error = relax(&model, &start, &options).expect_err("the energy has no minimum");
+    assert!(
+        matches!(error, RelaxError::Singularity { fmax, energy, .. }
+            if fmax > 1e6 && energy < -1e3),
+        "{error}"
+    );
+    assert!(!error.to_string().contains("do not match"), "{error}");
+}
+
 #[test]
 fn bad_options_are_named() {
     let model = bowl(2);
