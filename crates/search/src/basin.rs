@@ -302,6 +302,11 @@ pub struct Checkpoint {
     pub totals: Totals,
     /// Wall seconds spent so far (a timing field).
     pub elapsed_seconds: f64,
+    /// Steps in a row, up to the last one done, whose model worker died
+    /// (see [`Search::set_max_worker_deaths`]); 0 in checkpoints written
+    /// before it was recorded.
+    #[serde(default)]
+    pub worker_deaths: u32,
 }
 
 /// What the parallel part of a step hands to the merge.
@@ -534,13 +539,17 @@ impl<'p> Search<'p> {
             elapsed_before: checkpoint.elapsed_seconds,
             started: Instant::now(),
             context: checkpoint.context,
-            worker_deaths: (0, DEFAULT_MAX_WORKER_DEATHS),
+            worker_deaths: (checkpoint.worker_deaths, DEFAULT_MAX_WORKER_DEATHS),
         })
     }
 
     /// Stop with [`SearchError::WorkerDeaths`] after `limit` consecutive
     /// steps whose model worker died (default [`DEFAULT_MAX_WORKER_DEATHS`];
-    /// 0 never stops). The count starts at 0 on resume.
+    /// 0 never stops). The count goes on across a resume (it is in the
+    /// checkpoint). A death in the start's relaxation counts too: the start
+    /// is relaxed again, with a new worker, until the count reaches the
+    /// limit (with limit 0, [`DEFAULT_MAX_WORKER_DEATHS`]), and only then
+    /// fails the search.
     pub fn set_max_worker_deaths(&mut self, limit: u32) {
         self.worker_deaths.1 = limit;
     }
@@ -637,6 +646,7 @@ impl<'p> Search<'p> {
                 .map_or_else(Vec::new, |s| s.minima().to_vec()),
             totals: self.totals.clone(),
             elapsed_seconds: self.wall_seconds(),
+            worker_deaths: self.worker_deaths.0,
         }
     }
 
@@ -658,13 +668,28 @@ impl<'p> Search<'p> {
     /// Relax the start: minimum 0, where every walker begins.
     fn start(&mut self) -> Result<StepRecord, SearchError> {
         let started = Instant::now();
-        let relaxed = relax_polished(
-            self.potential,
-            &self.reference,
-            &self.relax,
-            self.duplicates.polish_fmax,
-        )
-        .map_err(SearchError::Start)?;
+        let limit = match self.worker_deaths.1 {
+            0 => DEFAULT_MAX_WORKER_DEATHS,
+            limit => limit,
+        };
+        let relaxed = loop {
+            // A dead worker is replaced at the next call, so the start is
+            // simply relaxed again: it has nothing else to go on with.
+            match relax_polished(
+                self.potential,
+                &self.reference,
+                &self.relax,
+                self.duplicates.polish_fmax,
+            ) {
+                Err(RelaxError::Potential { source, .. })
+                    if source.is_worker_death() && self.worker_deaths.0 + 1 < limit =>
+                {
+                    self.worker_deaths.0 += 1;
+                }
+                result => break result.map_err(SearchError::Start)?,
+            }
+        };
+        self.worker_deaths.0 = 0;
         if !relaxed.converged {
             return Err(SearchError::Start(RelaxError::InvalidOption {
                 key: "max_steps",

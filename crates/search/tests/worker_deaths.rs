@@ -10,7 +10,9 @@ use potentials::{LennardJones, Potential, PotentialError};
 use search::classify::Molecules;
 use search::moves::{CartesianMove, TrialMove};
 use search::store::DuplicateOptions;
-use search::{Acceptance, BasinSettings, Observer, ObserverError, Search, SearchError, StepRecord};
+use search::{
+    Acceptance, BasinSettings, Checkpoint, Observer, ObserverError, Search, SearchError, StepRecord,
+};
 
 /// Lennard-Jones whose worker "dies" at the first evaluation of the
 /// relaxations numbered in `deaths` (0 is the start's).
@@ -94,9 +96,8 @@ impl Observer for Seen {
     }
 }
 
-fn run(potential: &Dying, steps: u64, limit: u32) -> (Result<(), SearchError>, Seen, u64) {
-    let start = cluster();
-    let settings = BasinSettings {
+fn settings(steps: u64) -> BasinSettings {
+    BasinSettings {
         steps,
         kt: 0.8,
         acceptance: Acceptance::Lowest,
@@ -105,17 +106,38 @@ fn run(potential: &Dying, steps: u64, limit: u32) -> (Result<(), SearchError>, S
         accept_dissociated: true,
         new_contacts: search::NewContacts::Reject,
         seed: 7,
-    };
+    }
+}
+
+fn run(potential: &Dying, steps: u64, limit: u32) -> (Result<(), SearchError>, Seen, u64) {
+    let (result, seen, done, _) = run_from(potential, None, steps, limit);
+    (result, seen, done)
+}
+
+/// Run a new search, or resume `checkpoint`, to `steps`; also returns the final checkpoint.
+fn run_from(
+    potential: &Dying,
+    checkpoint: Option<Checkpoint>,
+    steps: u64,
+    limit: u32,
+) -> (Result<(), SearchError>, Seen, u64, Checkpoint) {
+    let start = cluster();
     let molecules = Molecules::detect(&start, 0.5).expect("molecules");
-    let mut search = Search::new(
-        potential,
-        start,
-        search::config::relax_defaults(),
-        molecules,
-        DuplicateOptions::default(),
-        settings,
-        serde_json::Value::Null,
-    )
+    let relax = search::config::relax_defaults();
+    let mut search = match checkpoint {
+        None => Search::new(
+            potential,
+            start,
+            relax,
+            molecules,
+            DuplicateOptions::default(),
+            settings(steps),
+            serde_json::Value::Null,
+        ),
+        Some(checkpoint) => {
+            Search::resume(potential, checkpoint, relax, molecules, settings(steps))
+        }
+    }
     .expect("search");
     search.set_max_worker_deaths(limit);
     let mut movers: Vec<Box<dyn TrialMove>> =
@@ -126,7 +148,7 @@ fn run(potential: &Dying, steps: u64, limit: u32) -> (Result<(), SearchError>, S
         search.run(&mut movers, &mut observers, &AtomicBool::new(false))
     };
     let done = search.steps_done();
-    (result, seen, done)
+    (result, seen, done, search.checkpoint())
 }
 
 fn died(error: &Option<String>) -> bool {
@@ -165,6 +187,63 @@ fn the_limit_of_consecutive_deaths_stops_the_search_after_the_outputs() {
     // Limit 0 never stops.
     let potential = Dying::new(&[2, 3, 4, 5]);
     let (result, _, done) = run(&potential, 8, 0);
+    assert!(result.is_ok(), "{result:?}");
+    assert_eq!(done, 8);
+}
+
+#[test]
+fn a_death_in_the_start_relaxation_is_retried_up_to_the_limit() {
+    // Relaxations 0 and 1 are two tries of the start; the third lives.
+    let potential = Dying::new(&[0, 1]);
+    let (result, seen, done) = run(&potential, 4, 3);
+    assert!(result.is_ok(), "{result:?}");
+    assert_eq!(done, 4);
+    assert_eq!(seen.errors.len(), 5, "the start and four steps");
+    assert!(seen.errors.iter().all(Option::is_none), "{:?}", seen.errors);
+    // Three deaths in a row reach the limit: the search cannot start.
+    let potential = Dying::new(&[0, 1, 2]);
+    let (result, seen, done) = run(&potential, 4, 3);
+    match result {
+        Err(SearchError::Start(error)) => {
+            assert!(error.to_string().contains("SIGSEGV"), "{error}")
+        }
+        other => panic!("expected a failed start, got {other:?}"),
+    }
+    assert_eq!((done, seen.errors.len()), (0, 0));
+}
+
+#[test]
+fn the_count_of_deaths_in_a_row_survives_a_resume() {
+    // Steps 2 and 3 die; the run stops there (3 steps), two deaths in a row.
+    let potential = Dying::new(&[2, 3]);
+    let (result, _, done, checkpoint) = run_from(&potential, None, 3, 3);
+    assert!(result.is_ok(), "{result:?}");
+    assert_eq!((done, checkpoint.worker_deaths), (3, 2));
+    // Resumed, the first step's death is the third in a row.
+    let potential = Dying::new(&[0]);
+    let (result, _, done, _) = run_from(&potential, Some(checkpoint.clone()), 8, 3);
+    assert!(
+        matches!(
+            result,
+            Err(SearchError::WorkerDeaths {
+                count: 3,
+                limit: 3,
+                ..
+            })
+        ),
+        "{result:?}"
+    );
+    assert_eq!(done, 4);
+    // A checkpoint written before the count was kept reads as 0 deaths.
+    let mut json = serde_json::to_value(&checkpoint).expect("json");
+    json.as_object_mut()
+        .expect("object")
+        .remove("worker_deaths")
+        .expect("the count is written");
+    let old: Checkpoint = serde_json::from_value(json).expect("an old checkpoint reads");
+    assert_eq!(old.worker_deaths, 0);
+    let potential = Dying::new(&[0]);
+    let (result, _, done, _) = run_from(&potential, Some(old), 8, 3);
     assert!(result.is_ok(), "{result:?}");
     assert_eq!(done, 8);
 }
