@@ -58,6 +58,7 @@
 //! max_iterations = 250         # SCF
 //! persistent = true            # keep the calculator between calls
 //! isolate = true               # compute in a worker process (curvhop program)
+//! # timeout = 60.0             # s per evaluation in the worker, then kill it (default: none)
 //! # accuracy = 1.0             # 1e-4 … 1e3
 //! # log = "xtb.log"            # the library's printout (default: muted)
 //! # library = "/usr/lib/x86_64-linux-gnu/libxtb.so.6"
@@ -430,16 +431,18 @@ impl PotentialConfig {
                     model: "xtb".into(),
                     message: "no worker program".into(),
                 })?;
+                // The worker checks the rest, but never sees the timeout.
+                options.validate()?;
                 // The worker computes in-process what it is sent.
                 let inner = PotentialConfig::Xtb(XtbOptions {
                     isolate: false,
+                    timeout: None,
                     ..options.clone()
                 });
-                Ok(Box::new(WorkerPotential::new(
-                    command.clone(),
-                    &inner,
-                    reference,
-                )?))
+                let timeout = options.timeout.map(std::time::Duration::from_secs_f64);
+                Ok(Box::new(
+                    WorkerPotential::new(command.clone(), &inner, reference)?.with_timeout(timeout),
+                ))
             }
             PotentialConfig::Xtb(options) => {
                 let model = Xtb::new(options.clone())?;

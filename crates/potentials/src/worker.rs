@@ -67,6 +67,7 @@ use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use atoms::{Cell, Structure};
 use serde::{Deserialize, Serialize};
@@ -176,6 +177,7 @@ pub struct WorkerPotential {
     atoms: usize,
     relaxations: RelaxationTracker,
     started: AtomicUsize,
+    timeout: Option<Duration>,
 }
 
 impl std::fmt::Debug for WorkerPotential {
@@ -211,6 +213,7 @@ impl WorkerPotential {
             atoms: reference.len(),
             relaxations: RelaxationTracker::new(),
             started: AtomicUsize::new(0),
+            timeout: None,
         };
         // The first worker, started here so that build errors show at once,
         // serves the constructing thread.
@@ -218,6 +221,15 @@ impl WorkerPotential {
         model.name = name;
         WORKERS.with(|workers| workers.borrow_mut().insert(model.id, worker));
         Ok(model)
+    }
+
+    /// Give up on an evaluation whose reply has not come after `timeout`
+    /// (`None`: wait as long as it takes, the default): the worker is killed
+    /// and the call fails with [`PotentialError::WorkerDied`], as if it had
+    /// crashed, so that a hanging engine costs one step, not the search.
+    pub fn with_timeout(mut self, timeout: Option<Duration>) -> Self {
+        self.timeout = timeout;
+        self
     }
 
     /// How many workers have been started (one per calling thread, plus restarts after deaths).
@@ -313,7 +325,10 @@ impl WorkerPotential {
             error.kind(),
             io::ErrorKind::UnexpectedEof | io::ErrorKind::BrokenPipe
         );
-        let status = if pipe {
+        let status = if error.kind() == io::ErrorKind::TimedOut {
+            worker.end();
+            format!("killed by curvhop: {error}")
+        } else if pipe {
             match worker.reap() {
                 Ok(status) => describe(status),
                 Err(wait) => format!("lost ({error}; waiting for it: {wait})"),
@@ -425,6 +440,9 @@ impl Potential for WorkerPotential {
             worker.input.write_all(&[EVALUATE])?;
             write_structure(&mut worker.input, structure)?;
             worker.input.flush()?;
+            if let Some(timeout) = self.timeout {
+                wait_for_reply(&worker.output, timeout)?;
+            }
             match read_u8(&mut worker.output)? {
                 OK => {
                     let energy = read_f64(&mut worker.output)?;
@@ -453,6 +471,49 @@ impl Drop for WorkerPotential {
     fn drop(&mut self) {
         // This thread's worker ends now; other threads' end with them.
         let _ = WORKERS.try_with(|workers| workers.borrow_mut().remove(&self.id));
+    }
+}
+
+/// Wait until the worker's reply begins (or its pipe closes), at most
+/// `timeout`; an error of kind `TimedOut` when it does not. The reply is
+/// written in one go once the evaluation is done, so only its start can
+/// take long.
+fn wait_for_reply(output: &BufReader<ChildStdout>, timeout: Duration) -> io::Result<()> {
+    use std::os::fd::AsRawFd;
+    if !output.buffer().is_empty() {
+        return Ok(());
+    }
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let mut descriptor = libc::pollfd {
+            fd: output.get_ref().as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // Rounded up, so that a wait never ends early.
+        let milliseconds = i32::try_from(left.as_nanos().div_ceil(1_000_000)).unwrap_or(i32::MAX);
+        // SAFETY: one valid pollfd for the duration of the call.
+        let ready = unsafe { libc::poll(&mut descriptor, 1, milliseconds) };
+        match ready {
+            0 if Instant::now() >= deadline => {
+                return Err(io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    format!(
+                        "no reply to an evaluation within the timeout of {} s",
+                        timeout.as_secs_f64()
+                    ),
+                ));
+            }
+            0 => {}
+            n if n > 0 => return Ok(()),
+            _ => {
+                let error = io::Error::last_os_error();
+                if error.kind() != io::ErrorKind::Interrupted {
+                    return Err(error);
+                }
+            }
+        }
     }
 }
 
@@ -784,6 +845,42 @@ mod tests {
             assert_eq!(read_f64(&mut r).ok(), Some(*x));
         }
         assert!(r.is_empty(), "nothing after the reply");
+    }
+
+    #[test]
+    fn a_worker_that_hangs_is_killed_at_the_timeout_and_its_call_fails() {
+        // A "worker" that answers the hello (model name "lj") and then never
+        // replies to an evaluation.
+        let command = WorkerCommand {
+            program: "sh".into(),
+            args: vec![
+                "-c".into(),
+                r"printf '\000\002\000\000\000lj'; exec sleep 60".into(),
+            ],
+        };
+        let reference = Structure::new(vec![18, 18], vec![[0.0; 3], [0.0, 0.0, 1.2]]);
+        let config = PotentialConfig::from_spec("lj").expect("lj");
+        let model = WorkerPotential::new(command, &config, &reference)
+            .expect("the hello is answered")
+            .with_timeout(Some(Duration::from_millis(300)));
+        let pid = model.worker_pid().expect("a worker runs");
+        let started = Instant::now();
+        let mut forces = vec![[0.0; 3]; 2];
+        let error = model
+            .energy_forces(&reference, &mut forces)
+            .expect_err("no reply comes");
+        let waited = started.elapsed();
+        assert!(error.is_worker_death(), "{error}");
+        let text = error.to_string();
+        assert!(
+            text.contains("timeout of 0.3 s") && text.contains("killed by curvhop"),
+            "{text}"
+        );
+        assert!(waited >= Duration::from_millis(300), "{waited:?}");
+        assert!(model.worker_pid().is_none(), "the hung worker is gone");
+        // SAFETY: kill with signal 0 only asks whether the process exists.
+        let alive = unsafe { libc::kill(libc::pid_t::try_from(pid).unwrap_or(0), 0) } == 0;
+        assert!(!alive, "worker {pid} was killed and reaped");
     }
 
     #[test]

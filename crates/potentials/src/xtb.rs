@@ -221,6 +221,11 @@ pub struct XtbOptions {
     /// `false` calls libxtb in this process. Honoured where the program
     /// builds the model ([`crate::PotentialConfig::build_with`]).
     pub isolate: bool,
+    /// With `isolate`, the longest one evaluation may take, in seconds; a
+    /// worker that has not answered by then is killed and the evaluation
+    /// fails as a worker death (it costs its step). Default: no limit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timeout: Option<f64>,
     /// A file for the library's printout (default: muted).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub log: Option<PathBuf>,
@@ -240,6 +245,7 @@ impl Default for XtbOptions {
             max_iterations: 250,
             persistent: true,
             isolate: true,
+            timeout: None,
             log: None,
             library: None,
         }
@@ -278,6 +284,15 @@ impl XtbOptions {
                 option: "max_iterations",
                 value: self.max_iterations.to_string(),
                 expected: "a positive number of SCF iterations",
+            });
+        }
+        if let Some(timeout) = self.timeout
+            && !(timeout.is_finite() && timeout > 0.0)
+        {
+            return Err(XtbError::InvalidOption {
+                option: "timeout",
+                value: timeout.to_string(),
+                expected: "a time in seconds, greater than zero",
             });
         }
         if i32::try_from(self.unpaired_electrons).is_err() {

@@ -495,6 +495,14 @@ fn methods_and_options_are_checked() {
             max_iterations: 0,
             ..XtbOptions::default()
         },
+        XtbOptions {
+            timeout: Some(0.0),
+            ..XtbOptions::default()
+        },
+        XtbOptions {
+            timeout: Some(f64::NAN),
+            ..XtbOptions::default()
+        },
     ];
     for options in bad {
         assert!(
@@ -557,7 +565,8 @@ fn xtb_tables_parse_with_the_program_defaults() -> Result<(), String> {
         parse_config(
             "[potential]\nkind = \"xtb\"\nmethod = \"gfn1\"\ncharge = -1\n\
              unpaired_electrons = 1\naccuracy = 0.1\nelectronic_temperature = 1000.0\n\
-             max_iterations = 500\npersistent = false\nisolate = false\nlog = \"xtb.log\"\n"
+             max_iterations = 500\npersistent = false\nisolate = false\ntimeout = 60.0\n\
+             log = \"xtb.log\"\n"
         )?,
         PotentialConfig::Xtb(XtbOptions {
             method: Method::Gfn1,
@@ -568,6 +577,7 @@ fn xtb_tables_parse_with_the_program_defaults() -> Result<(), String> {
             max_iterations: 500,
             persistent: false,
             isolate: false,
+            timeout: Some(60.0),
             log: Some("xtb.log".into()),
             library: None,
         })
