@@ -154,7 +154,7 @@ impl Lbfgs {
         let resolution = 1e-12 * point.energy.abs().max(1.0);
         for _ in 0..PROBES {
             let predicted = scale * slope;
-            if !(predicted.abs() > resolution) {
+            if predicted.abs() <= resolution {
                 break;
             }
             for ((t, x), d) in self.trial.x.iter_mut().zip(&point.x).zip(&self.direction) {
