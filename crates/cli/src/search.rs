@@ -100,8 +100,20 @@ impl Observer for Progress {
         }
         self.refreshed = Some(Instant::now());
         let summary = search.summary();
+        // An i-PI server's clients: connected now, requeued evaluations.
+        let engine = summary
+            .engine
+            .as_ref()
+            .and_then(|e| {
+                Some(format!(
+                    "  clients {}  requeues {}",
+                    e.get("clients_connected")?.as_u64()?,
+                    e.get("requeues")?.as_u64()?
+                ))
+            })
+            .unwrap_or_default();
         self.bar.set_message(format!(
-            "accepted {:.0} %  {} minima  lowest {:.6}",
+            "accepted {:.0} %  {} minima  lowest {:.6}{engine}",
             100.0 * summary.acceptance_ratio,
             summary.unique_minima,
             summary.lowest_energy

@@ -3,7 +3,7 @@
 //!
 //! ```toml
 //! [potential]
-//! kind = "lj"        # "lj" | "morse" | "emt" | "valence" | "composite" | "xtb"
+//! kind = "lj"        # "lj" | "morse" | "emt" | "valence" | "composite" | "xtb" | "ipi"
 //! epsilon = 1.0      # eV (reduced units by default)
 //! sigma = 1.0        # Å
 //! cutoff = 2.5       # Å; omitted: every pair (clusters only)
@@ -63,6 +63,19 @@
 //! # library = "/usr/lib/x86_64-linux-gnu/libxtb.so.6"
 //! ```
 //!
+//! An i-PI socket server (see [`crate::ipi`]): the engine is whatever
+//! client connects to `address`:
+//!
+//! ```toml
+//! [potential]
+//! kind = "ipi"
+//! address = "unix:curvhop"     # /tmp/ipi_curvhop; or "tcp:31415", "tcp:HOST:PORT"
+//! clients = 1                  # how many to expect (and launch with `command`)
+//! timeout = 600.0              # s per evaluation, and without any client
+//! # command = "python ../../client.py {name}"   # launched per client, restarted
+//! # init = ""                  # the INIT string for clients that ask
+//! ```
+//!
 //! Misspelt keys are errors naming the key and the allowed ones. New models
 //! (valence, composite, xtb, i-PI) are added as new variants of
 //! [`PotentialConfig`] with their own parameter struct, a name in
@@ -73,6 +86,7 @@ use atoms::Structure;
 use serde::{Deserialize, Serialize};
 
 use crate::composite::{Composite, CouplingOptions, LennardJonesCoupling, Part, sub_structure};
+use crate::ipi::{IpiOptions, IpiServer};
 use crate::valence::{Valence, ValenceOptions};
 use crate::worker::{WorkerCommand, WorkerPotential};
 use crate::xtb::{Method, Xtb, XtbOptions};
@@ -101,6 +115,9 @@ pub enum PotentialConfig {
     /// GFN-FF or GFN2/GFN1/GFN0-xTB through libxtb (`kind = "xtb"`).
     #[serde(rename = "xtb")]
     Xtb(XtbOptions),
+    /// Any engine connected as a client to curvhop's i-PI socket server (`kind = "ipi"`).
+    #[serde(rename = "ipi")]
+    Ipi(IpiOptions),
 }
 
 /// Parameters of `kind = "composite"`: the parts and the coupling between them.
@@ -239,7 +256,7 @@ pub struct ParameterOverrides {
 impl PotentialConfig {
     /// The names `kind` (and `--potential`) accepts.
     pub const KINDS: &'static [&'static str] =
-        &["lj", "morse", "emt", "valence", "composite", "xtb"];
+        &["lj", "morse", "emt", "valence", "composite", "xtb", "ipi"];
 
     /// The model's name as in `kind`, e.g. `"lj"`.
     pub fn kind(&self) -> &'static str {
@@ -250,6 +267,7 @@ impl PotentialConfig {
             PotentialConfig::Valence(_) => "valence",
             PotentialConfig::Composite(_) => "composite",
             PotentialConfig::Xtb(_) => "xtb",
+            PotentialConfig::Ipi(_) => "ipi",
         }
     }
 
@@ -257,8 +275,9 @@ impl PotentialConfig {
     /// `valence`, `xtb[:gfnff|gfn2|gfn1|gfn0]`), with default parameters;
     /// `composite` needs its parts from a config file and is an error saying so.
     ///
-    /// A SPEC is `NAME` or `NAME:ARGUMENTS`; only xtb takes an argument, its
-    /// method (GFN2-xTB when omitted).
+    /// A SPEC is `NAME` or `NAME:ARGUMENTS`; xtb takes its method (GFN2-xTB
+    /// when omitted), ipi its address (`ipi:unix:NAME`, `ipi:unix:/PATH`,
+    /// `ipi:tcp:PORT`, `ipi:tcp:HOST:PORT`) and the other options' defaults.
     pub fn from_spec(spec: &str) -> Result<Self, PotentialError> {
         let spec = spec.trim();
         let (name, arguments) = match spec.split_once(':') {
@@ -284,6 +303,20 @@ impl PotentialConfig {
                     }
                 };
                 return Ok(PotentialConfig::Xtb(XtbOptions::new(method)));
+            }
+            "ipi" => {
+                let Some(address) = arguments else {
+                    return Err(PotentialError::InvalidParameter {
+                        model: "ipi".into(),
+                        name: "address".into(),
+                        reason:
+                            "`ipi` needs an address: ipi:unix:NAME (the socket /tmp/ipi_NAME), \
+                                 ipi:unix:/PATH, ipi:tcp:PORT or ipi:tcp:HOST:PORT"
+                                .into(),
+                    });
+                };
+                crate::ipi::Address::parse(address)?;
+                return Ok(PotentialConfig::Ipi(IpiOptions::new(address)));
             }
             "composite" => {
                 return Err(PotentialError::InvalidParameter {
@@ -332,7 +365,8 @@ impl PotentialConfig {
             PotentialConfig::Emt(_)
             | PotentialConfig::Valence(_)
             | PotentialConfig::Composite(_)
-            | PotentialConfig::Xtb(_) => &[],
+            | PotentialConfig::Xtb(_)
+            | PotentialConfig::Ipi(_) => &[],
         };
         if let Some((name, _)) = given
             .iter()
@@ -371,7 +405,8 @@ impl PotentialConfig {
             PotentialConfig::Emt(_)
             | PotentialConfig::Valence(_)
             | PotentialConfig::Composite(_)
-            | PotentialConfig::Xtb(_) => {}
+            | PotentialConfig::Xtb(_)
+            | PotentialConfig::Ipi(_) => {}
         }
         Ok(())
     }
@@ -441,6 +476,7 @@ impl PotentialConfig {
                     reference,
                 )?))
             }
+            PotentialConfig::Ipi(options) => Ok(Box::new(IpiServer::new(options, reference)?)),
             PotentialConfig::Xtb(options) => {
                 let model = Xtb::new(options.clone())?;
                 model.check_structure(reference)?;

@@ -24,6 +24,9 @@
 //!   (a worker) over pipes, so that a crash of foreign code (libxtb) kills
 //!   the worker, not the search; [`relaxation`]: which relaxation a call
 //!   belongs to ([`Potential::begin_relaxation`]).
+//! - [`ipi::IpiServer`]: curvhop as an i-PI socket server, the energy
+//!   computed by whichever engine connects as a client (ASE calculators,
+//!   CP2K, LAMMPS, i-PI's driver), over Unix or TCP sockets.
 //! - [`neighbours`]: the cell list and Verlet list the models use, with a
 //!   canonical pair order so that results are bit-for-bit reproducible.
 
@@ -32,6 +35,7 @@ use atoms::Structure;
 pub mod composite;
 pub mod config;
 pub mod emt;
+pub mod ipi;
 pub mod lennard_jones;
 pub mod morse;
 pub mod neighbours;
@@ -44,6 +48,7 @@ pub mod xtb;
 pub use composite::{Composite, CouplingOptions, LennardJonesCoupling};
 pub use config::{ParameterOverrides, PotentialConfig};
 pub use emt::{EMT_PARAMETERS, Emt, EmtParameters};
+pub use ipi::{IpiOptions, IpiServer};
 pub use lennard_jones::LennardJones;
 pub use morse::Morse;
 pub use pair::DIRECT_LOOP_LIMIT;
@@ -126,12 +131,30 @@ pub enum PotentialError {
         /// How it ended, e.g. `killed by signal 11 (SIGSEGV)`, with its last words on stderr.
         status: String,
     },
+    /// No engine was connected to a socket server for this long: the run
+    /// cannot go on until one is started.
+    #[error("{model}: no client connected to {address} for {seconds:.0} s; start {hint}")]
+    NoClient {
+        /// The model's name.
+        model: String,
+        /// The address listened on, e.g. `unix:/tmp/ipi_curvhop`.
+        address: String,
+        /// Seconds waited without any client.
+        seconds: f64,
+        /// What to start, in words.
+        hint: String,
+    },
 }
 
 impl PotentialError {
     /// Whether this is the death of a worker process ([`PotentialError::WorkerDied`]).
     pub fn is_worker_death(&self) -> bool {
         matches!(self, PotentialError::WorkerDied { .. })
+    }
+
+    /// Whether the run cannot go on until the user acts ([`PotentialError::NoClient`]).
+    pub fn stops_run(&self) -> bool {
+        matches!(self, PotentialError::NoClient { .. })
     }
 }
 
@@ -164,6 +187,13 @@ pub trait Potential: Send + Sync {
     /// nothing.
     fn begin_relaxation(&self, start: &Structure) {
         let _ = start;
+    }
+
+    /// Counters of an engine behind the model (e.g. the i-PI server's
+    /// clients, evaluations, requeues), as `summary.json` shows them; `None`
+    /// for models without any.
+    fn statistics(&self) -> Option<serde_json::Value> {
+        None
     }
 
     /// The energy alone (eV). Models that can skip the forces override this.

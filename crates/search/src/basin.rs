@@ -51,6 +51,9 @@ pub enum SearchError {
     /// The settings or the checkpoint do not fit together.
     #[error("{0}")]
     Settings(String),
+    /// The model's engine is unavailable (see [`EngineUnavailable`]).
+    #[error(transparent)]
+    Engine(#[from] EngineUnavailable),
     /// The model's worker process died in this many steps in a row (the
     /// outputs and checkpoint are written first, so the search can resume).
     #[error(
@@ -65,6 +68,15 @@ pub enum SearchError {
         last: String,
     },
 }
+
+/// The model's engine is unavailable (no i-PI client connected within the
+/// timeout); the outputs and checkpoint are written first, without the
+/// round that met it, so `--resume` continues exactly.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "{0}; the search stopped after writing its checkpoint: start the engine, then continue with --resume"
+)]
+pub struct EngineUnavailable(pub String);
 
 /// Consecutive worker deaths after which a search stops, unless set otherwise.
 pub const DEFAULT_MAX_WORKER_DEATHS: u32 = 5;
@@ -277,6 +289,10 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// Wall time of the trial moves (all draws) over all runs, in seconds (a timing field).
     pub move_seconds: f64,
+    /// The model's engine counters, if it has any (the i-PI server's
+    /// clients, evaluations per client, reconnects, requeues; this run only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<serde_json::Value>,
 }
 
 /// Everything needed to continue a search: `checkpoint.json`.
@@ -322,6 +338,8 @@ struct Outcome {
     error: Option<String>,
     /// The model's worker process died during this step.
     worker_died: bool,
+    /// The model's engine is unavailable: the round is not concluded.
+    stop: Option<String>,
     seconds: f64,
     move_seconds: f64,
 }
@@ -355,6 +373,7 @@ impl Shared<'_> {
             evaluations: 0,
             error: None,
             worker_died: false,
+            stop: None,
             seconds: 0.0,
             move_seconds: 0.0,
         };
@@ -409,6 +428,11 @@ impl Shared<'_> {
                                 &error,
                                 RelaxError::Potential { source, .. } if source.is_worker_death()
                             );
+                            if let RelaxError::Potential { source, .. } = &error
+                                && source.stops_run()
+                            {
+                                outcome.stop = Some(source.to_string());
+                            }
                             outcome.error = Some(format!("relaxation: {error}"));
                         }
                         Ok(relaxed) => {
@@ -618,6 +642,7 @@ impl<'p> Search<'p> {
             seed: self.settings.seed,
             wall_seconds: self.wall_seconds(),
             move_seconds: t.move_seconds,
+            engine: self.potential.statistics(),
         }
     }
 
@@ -890,6 +915,12 @@ impl<'p> Search<'p> {
                 })
                 .map_err(|_| SearchError::Settings("a walker's thread panicked".into()))?
             };
+            if let Some(reason) = outcomes.iter().find_map(|o| o.stop.clone()) {
+                // The state before this round is the checkpoint: a resumed
+                // run makes the round again, as an uninterrupted one would.
+                Self::notify(observers, |o| o.finished(self))?;
+                return Err(EngineUnavailable(reason).into());
+            }
             let mut records = Vec::with_capacity(active);
             for (offset, outcome) in outcomes.into_iter().enumerate() {
                 let step = self.steps_done + 1 + offset as u64;

@@ -18,8 +18,8 @@ pub mod sites;
 pub mod store;
 
 pub use basin::{
-    Acceptance, BasinSettings, Checkpoint, NewContacts, Search, SearchError, StepRecord, Summary,
-    Totals, WalkerState,
+    Acceptance, BasinSettings, Checkpoint, EngineUnavailable, NewContacts, Search, SearchError,
+    StepRecord, Summary, Totals, WalkerState,
 };
 pub use observe::{NoOutput, Observer, ObserverError};
 pub use relax::{
