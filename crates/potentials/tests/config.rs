@@ -77,7 +77,7 @@ fn specs_name_the_allowed_models() -> Result<(), PotentialError> {
         Err(error @ PotentialError::UnknownModel { .. }) => {
             assert_eq!(
                 error.to_string(),
-                "unknown potential `foo`; allowed: lj, morse, emt, valence, composite, xtb"
+                "unknown potential `foo`; allowed: lj, morse, emt, valence, composite, xtb, ipi"
             );
         }
         other => panic!("{other:?}"),
