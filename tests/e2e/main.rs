@@ -4,6 +4,7 @@
 mod common;
 mod coords;
 mod energy;
+mod ipi;
 mod moves;
 mod relax;
 mod search;

@@ -1,0 +1,327 @@
+//! curvhop as an i-PI server with real clients: ASE's `SocketClient` around
+//! ASE's EMT (the example `examples/engines/ase_emt.py`) and i-PI's own
+//! `i-pi-driver-py`.
+//!
+//! They need a Python with ASE 3.30 and i-PI (`.ci/run` makes one and sets
+//! `CURVHOP_PYTHON` to it). Without one the tests say so and pass, unless
+//! `CURVHOP_REQUIRE_ASE=1` (set by `.ci/run`) makes that a failure.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{curvhop, data};
+
+/// The Python with ASE, or why there is none.
+fn python() -> Option<PathBuf> {
+    let candidate = std::env::var_os("CURVHOP_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("python3"));
+    let works = Command::new(&candidate)
+        .args(["-c", "import ase.calculators.socketio, ase.calculators.emt"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if works {
+        return Some(candidate);
+    }
+    let reason = format!("{} cannot import ase", candidate.display());
+    if std::env::var("CURVHOP_REQUIRE_ASE").is_ok_and(|v| v == "1") {
+        panic!("CURVHOP_REQUIRE_ASE=1 but {reason}");
+    }
+    eprintln!(
+        "skipped: {reason}; set CURVHOP_PYTHON to a Python with ASE, or CURVHOP_REQUIRE_ASE=1 to fail instead"
+    );
+    None
+}
+
+fn repo_file(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+/// A socket name unique to this process and test.
+fn unique(label: &str) -> String {
+    format!("curvhop-e2e-{}-{label}", std::process::id())
+}
+
+fn scratch(label: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(unique(label));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    dir
+}
+
+/// Start `curvhop ARGS` in `dir` without waiting.
+fn spawn_curvhop(args: &[&str], dir: &Path) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_curvhop-under-test"))
+        .args(args)
+        .current_dir(dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start curvhop: {e}"))
+}
+
+/// Wait until `path` exists (the server listens).
+fn wait_for(path: &Path) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !path.exists() {
+        assert!(
+            Instant::now() < deadline,
+            "{} never appeared",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn json(output: &Output) -> serde_json::Value {
+    assert!(
+        output.status.success(),
+        "curvhop failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&output.stdout)))
+}
+
+#[test]
+fn relaxation_over_the_socket_equals_builtin_emt() {
+    let Some(python) = python() else { return };
+    let structure = data("ch4_ag111_2x2x4_rattled0.extxyz");
+    let structure = structure.to_str().unwrap_or_default();
+    let name = unique("relax");
+    let socket = PathBuf::from(format!("/tmp/ipi_{name}"));
+    let dir = scratch("relax");
+    let spec = format!("ipi:unix:{name}");
+    let server = spawn_curvhop(&["relax", structure, "--potential", &spec, "--json"], &dir);
+    wait_for(&socket);
+    let mode = std::os::unix::fs::PermissionsExt::mode(
+        &std::fs::metadata(&socket)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .permissions(),
+    );
+    assert_eq!(mode & 0o777, 0o600, "the socket is owner-only");
+    let mut client = Command::new(&python)
+        .arg(repo_file("examples/engines/ase_emt.py"))
+        .args([structure, &format!("unix:{name}")])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start the client: {e}"));
+    let over_socket = json(&server.wait_with_output().unwrap_or_else(|e| panic!("{e}")));
+    // EXIT ends the client, and the socket file is gone.
+    let status = client.wait().unwrap_or_else(|e| panic!("{e}"));
+    assert!(status.success(), "the client ended with {status}");
+    assert!(!socket.exists());
+    let builtin = json(&curvhop(&[
+        "relax",
+        structure,
+        "--potential",
+        "emt",
+        "--json",
+    ]));
+    let energy = |v: &serde_json::Value| v["energy"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (energy(&over_socket) - energy(&builtin)).abs() < 1e-8,
+        "{over_socket} vs {builtin}"
+    );
+    assert_eq!(over_socket["steps"], builtin["steps"]);
+    assert_eq!(over_socket["evaluations"], builtin["evaluations"]);
+    assert_eq!(over_socket["converged"], serde_json::Value::Bool(true));
+}
+
+/// A minimum as the search identifies it: energy (eV), then first step,
+/// visits and fragments, from `minima.extxyz`.
+type MinimumKey = (f64, String);
+
+/// A 2-walker search over 2 clients that curvhop launches; with `kill`, the
+/// first client is killed with SIGKILL early in the run. The run's minima,
+/// each step's acceptance and minimum, and its summary.
+fn search(
+    label: &str,
+    python: &Path,
+    kill: bool,
+) -> (Vec<MinimumKey>, Vec<String>, serde_json::Value) {
+    let dir = scratch(label);
+    let name = unique(label);
+    std::fs::copy(data("ch4_ag111_2x2x4.extxyz"), dir.join("ch4.extxyz"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let command = format!(
+        "exec {} {} {} unix:{{name}}",
+        python.display(),
+        repo_file("examples/engines/ase_emt.py").display(),
+        dir.join("ch4.extxyz").display()
+    );
+    let config = format!(
+        "structure = \"ch4.extxyz\"\nseed = 5\n[potential]\nkind = \"ipi\"\naddress = \"unix:{name}\"\nclients = 2\ntimeout = 60.0\ncommand = \"{command}\"\n[search]\nsteps = 16\nwalkers = 2\ncheckpoint_steps = 1\nmolecules = [\"tag:0\"]\n[relax]\nfmax = 0.05\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.3\n"
+    );
+    std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
+    let run = spawn_curvhop(
+        &["search", "run.toml", "--out", "out", "--quiet", "--json"],
+        &dir,
+    );
+    if kill {
+        // The first client's pid, from its first line in its log.
+        let log = dir.join("ipi-clients/1/client.log");
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let pid = loop {
+            let text = std::fs::read_to_string(&log).unwrap_or_default();
+            if let Some(pid) = text
+                .split_whitespace()
+                .skip_while(|w| *w != "pid")
+                .nth(1)
+                .map(|w| w.trim_end_matches(','))
+            {
+                break pid.to_string();
+            }
+            assert!(Instant::now() < deadline, "the client never started");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        // Mid-run: once the start and the first round are logged (the log
+        // is committed every round here), while later rounds compute.
+        let log = dir.join("out/steps.jsonl");
+        while std::fs::read_to_string(&log)
+            .unwrap_or_default()
+            .lines()
+            .count()
+            < 3
+        {
+            assert!(Instant::now() < deadline, "the search logged no steps");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let killed = Command::new("kill")
+            .args(["-KILL", &pid])
+            .status()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(killed.success(), "kill -KILL {pid}");
+    }
+    let output = run.wait_with_output().unwrap_or_else(|e| panic!("{e}"));
+    let summary = json(&output);
+    let minima = atoms::io::read_file(&dir.join("out/minima.extxyz"))
+        .unwrap_or_else(|e| panic!("{e}"))
+        .iter()
+        .map(|m| {
+            let info = |key: &str| format!("{key}={:?}", m.info.get(key));
+            (
+                m.energy().unwrap_or(f64::NAN),
+                [info("first_step"), info("visits"), info("fragments")].join(" "),
+            )
+        })
+        .collect();
+    let steps = std::fs::read_to_string(dir.join("out/steps.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .map(|line| {
+            let step: serde_json::Value =
+                serde_json::from_str(line).unwrap_or(serde_json::Value::Null);
+            format!(
+                "step {} accepted {} minimum {} new {} error {}",
+                step["step"], step["accepted"], step["minimum"], step["new_minimum"], step["error"]
+            )
+        })
+        .collect();
+    assert!(!Path::new(&format!("/tmp/ipi_{name}")).exists());
+    (minima, steps, summary)
+}
+
+#[test]
+fn a_search_survives_a_client_killed_mid_run_with_the_same_minima() {
+    let Some(python) = python() else { return };
+    let (minima, steps, summary) = search("undisturbed", &python, false);
+    let (minima_killed, steps_killed, summary_killed) = search("killed", &python, true);
+    let engine = &summary_killed["engine"];
+    assert_eq!(
+        engine["launched"], 3,
+        "the killed client was launched again: {engine}"
+    );
+    assert!(
+        engine["requeues"].as_u64().unwrap_or(0) >= 1,
+        "the dead client's evaluation was requeued: {engine}"
+    );
+    assert!(summary["engine"]["requeues"] == 0, "{}", summary["engine"]);
+    // The same minima, step for step. Not bit for bit: ASE's EMT keeps a
+    // neighbour list with a 0.3 Å skin between calls, so a client's answer
+    // depends on what it computed before by ~1e-10 eV, and a relaxation
+    // stops anywhere below fmax; such differences are far below what tells
+    // minima apart.
+    assert!(!minima.is_empty());
+    assert_eq!(minima.len(), minima_killed.len());
+    for (a, b) in minima.iter().zip(&minima_killed) {
+        assert!((a.0 - b.0).abs() < 1e-4, "{a:?} vs {b:?}");
+        assert_eq!(a.1, b.1);
+    }
+    assert_eq!(steps, steps_killed);
+    assert_eq!(summary["unique_minima"], summary_killed["unique_minima"]);
+    assert_eq!(summary["failed_steps"], 0);
+    assert_eq!(summary_killed["failed_steps"], 0);
+    // Both clients computed.
+    let per_client: Vec<u64> = summary["engine"]["clients"]
+        .as_array()
+        .map(|c| c.iter().filter_map(|c| c["evaluations"].as_u64()).collect())
+        .unwrap_or_default();
+    assert_eq!(per_client.len(), 2);
+    assert!(per_client.iter().all(|&n| n > 0), "{per_client:?}");
+}
+
+#[test]
+fn ipi_s_own_python_driver_is_a_client_too() {
+    let Some(python) = python() else { return };
+    let driver = python.with_file_name("i-pi-driver-py");
+    if !driver.exists() {
+        let reason = format!("no {}", driver.display());
+        if std::env::var("CURVHOP_REQUIRE_ASE").is_ok_and(|v| v == "1") {
+            panic!("CURVHOP_REQUIRE_ASE=1 but {reason}");
+        }
+        eprintln!("skipped: {reason}");
+        return;
+    }
+    let structure = data("methane.extxyz");
+    let name = unique("driver");
+    let socket = PathBuf::from(format!("/tmp/ipi_{name}"));
+    let dir = scratch("driver");
+    let spec = format!("ipi:unix:{name}");
+    let server = spawn_curvhop(
+        &[
+            "energy",
+            structure.to_str().unwrap_or_default(),
+            "--potential",
+            &spec,
+            "--json",
+        ],
+        &dir,
+    );
+    wait_for(&socket);
+    let k = 1.3;
+    let mut client = Command::new(&driver)
+        .args(["-u", "-a", &name, "-m", "harmonic", "-o", &k.to_string()])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start i-pi-driver-py: {e}"));
+    let result = json(&server.wait_with_output().unwrap_or_else(|e| panic!("{e}")));
+    let _ = client.wait();
+    // The driver's harmonic model: E = ½ k Σ x² in atomic units.
+    let (bohr, hartree) = (potentials::ipi::BOHR, potentials::ipi::HARTREE);
+    let atoms = atoms::io::read_first(&structure).unwrap_or_else(|e| panic!("{e}"));
+    let expected: f64 = 0.5
+        * k
+        * atoms
+            .positions
+            .iter()
+            .flatten()
+            .map(|x| (x / bohr).powi(2))
+            .sum::<f64>()
+        * hartree;
+    let energy = result["energy"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (energy - expected).abs() < 1e-9 * expected.abs(),
+        "{energy} vs {expected}"
+    );
+    let forces = result["forces"].as_array().cloned().unwrap_or_default();
+    let fx0 = forces[0][0].as_f64().unwrap_or(f64::NAN);
+    let want = -k * atoms.positions[0][0] / bohr * hartree / bohr;
+    assert!(
+        (fx0 - want).abs() < 1e-9 * want.abs().max(1.0),
+        "{fx0} vs {want}"
+    );
+}
