@@ -135,13 +135,22 @@ fn relaxation_over_the_socket_equals_builtin_emt() {
 /// visits and fragments, from `minima.extxyz`.
 type MinimumKey = (f64, String);
 
-/// A 2-walker search over 2 clients that curvhop launches; with `kill`, the
-/// first client is killed with SIGKILL early in the run. The run's minima,
+/// What happens to a search mid-run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Disturb {
+    None,
+    /// The first client is killed with SIGKILL.
+    Kill,
+    /// curvhop gets SIGINT (Ctrl-C), then the run is resumed.
+    Interrupt,
+}
+
+/// A 2-walker search over 2 clients that curvhop launches, disturbed mid-run. The run's minima,
 /// each step's acceptance and minimum, and its summary.
 fn search(
     label: &str,
     python: &Path,
-    kill: bool,
+    disturb: Disturb,
 ) -> (Vec<MinimumKey>, Vec<String>, serde_json::Value) {
     let dir = scratch(label);
     let name = unique(label);
@@ -161,23 +170,32 @@ fn search(
         &["search", "run.toml", "--out", "out", "--quiet", "--json"],
         &dir,
     );
-    if kill {
-        // The first client's pid, from its first line in its log.
-        let log = dir.join("ipi-clients/1/client.log");
-        let deadline = Instant::now() + Duration::from_secs(60);
-        let pid = loop {
-            let text = std::fs::read_to_string(&log).unwrap_or_default();
-            if let Some(pid) = text
-                .split_whitespace()
-                .skip_while(|w| *w != "pid")
-                .nth(1)
-                .map(|w| w.trim_end_matches(','))
-            {
-                break pid.to_string();
-            }
-            assert!(Instant::now() < deadline, "the client never started");
-            std::thread::sleep(Duration::from_millis(20));
-        };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let pid_of = |k: usize| loop {
+        // A client's pid, from its first line in its log.
+        let text = std::fs::read_to_string(dir.join(format!("ipi-clients/{k}/client.log")))
+            .unwrap_or_default();
+        if let Some(pid) = text
+            .split_whitespace()
+            .skip_while(|w| *w != "pid")
+            .nth(1)
+            .map(|w| w.trim_end_matches(','))
+        {
+            break pid.to_string();
+        }
+        assert!(Instant::now() < deadline, "client {k} never started");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let signal = |signal: &str, pid: &str| {
+        let sent = Command::new("kill")
+            .args([signal, pid])
+            .status()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(sent.success(), "kill {signal} {pid}");
+    };
+    let mut clients = Vec::new();
+    if disturb != Disturb::None {
+        clients = vec![pid_of(1), pid_of(2)];
         // Mid-run: once the start and the first round are logged (the log
         // is committed every round here), while later rounds compute.
         let log = dir.join("out/steps.jsonl");
@@ -190,13 +208,42 @@ fn search(
             assert!(Instant::now() < deadline, "the search logged no steps");
             std::thread::sleep(Duration::from_millis(10));
         }
-        let killed = Command::new("kill")
-            .args(["-KILL", &pid])
-            .status()
-            .unwrap_or_else(|e| panic!("{e}"));
-        assert!(killed.success(), "kill -KILL {pid}");
+        match disturb {
+            Disturb::Kill => signal("-KILL", &clients[0]),
+            _ => signal("-INT", &run.id().to_string()),
+        }
     }
-    let output = run.wait_with_output().unwrap_or_else(|e| panic!("{e}"));
+    let mut output = run.wait_with_output().unwrap_or_else(|e| panic!("{e}"));
+    if disturb == Disturb::Interrupt {
+        // Stopped after its round, with EXIT to the clients (which end) and
+        // the socket removed; --resume (with new clients) finishes the run.
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(output.status.success(), "{stderr}");
+        assert!(stderr.contains("interrupted after"), "{stderr}");
+        assert!(!Path::new(&format!("/tmp/ipi_{name}")).exists());
+        for pid in &clients {
+            let alive = Command::new("kill")
+                .args(["-0", pid])
+                .stderr(Stdio::null())
+                .status()
+                .is_ok_and(|s| s.success());
+            assert!(!alive, "client {pid} still runs after the end");
+        }
+        let checkpoint: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("out/checkpoint.json")).unwrap_or_default(),
+        )
+        .unwrap_or(serde_json::Value::Null);
+        let done = checkpoint["steps_done"].as_u64().unwrap_or(0);
+        assert!((1..16).contains(&done), "steps_done {done}");
+        output = spawn_curvhop(
+            &[
+                "search", "run.toml", "--out", "out", "--resume", "--quiet", "--json",
+            ],
+            &dir,
+        )
+        .wait_with_output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    }
     let summary = json(&output);
     let minima = atoms::io::read_file(&dir.join("out/minima.extxyz"))
         .unwrap_or_else(|e| panic!("{e}"))
@@ -228,8 +275,8 @@ fn search(
 #[test]
 fn a_search_survives_a_client_killed_mid_run_with_the_same_minima() {
     let Some(python) = python() else { return };
-    let (minima, steps, summary) = search("undisturbed", &python, false);
-    let (minima_killed, steps_killed, summary_killed) = search("killed", &python, true);
+    let (minima, steps, summary) = search("undisturbed", &python, Disturb::None);
+    let (minima_killed, steps_killed, summary_killed) = search("killed", &python, Disturb::Kill);
     let engine = &summary_killed["engine"];
     assert_eq!(
         engine["launched"], 3,
@@ -262,6 +309,21 @@ fn a_search_survives_a_client_killed_mid_run_with_the_same_minima() {
         .unwrap_or_default();
     assert_eq!(per_client.len(), 2);
     assert!(per_client.iter().all(|&n| n > 0), "{per_client:?}");
+}
+
+#[test]
+fn ctrl_c_sends_exit_removes_the_socket_and_resume_finds_the_same_minima() {
+    let Some(python) = python() else { return };
+    let (minima, steps, _) = search("straight", &python, Disturb::None);
+    let (minima_resumed, steps_resumed, summary) =
+        search("interrupted", &python, Disturb::Interrupt);
+    assert_eq!(summary["steps"], 16, "{summary}");
+    assert_eq!(minima.len(), minima_resumed.len());
+    for (a, b) in minima.iter().zip(&minima_resumed) {
+        assert!((a.0 - b.0).abs() < 1e-4, "{a:?} vs {b:?}");
+        assert_eq!(a.1, b.1);
+    }
+    assert_eq!(steps, steps_resumed);
 }
 
 #[test]

@@ -2,7 +2,7 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -181,6 +181,22 @@ fn differences(a: &serde_json::Value, b: &serde_json::Value, prefix: &str, out: 
     }
 }
 
+/// Set by the first Ctrl-C: the search stops after its round, writes its
+/// outputs and checkpoint and ends the model (an i-PI server sends its
+/// clients EXIT and removes its socket).
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Make Ctrl-C stop the search between rounds; a second one ends the program at once.
+fn stop_on_ctrl_c() {
+    // Fails only if a handler is set already (a second search in this process): keep that one.
+    let _ = ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("curvhop: stopping after this round (Ctrl-C again to stop at once)");
+    });
+}
+
 /// Run `curvhop search`.
 pub fn run(args: Args) -> Result<()> {
     let mut config = Config::read(&args.config)?;
@@ -263,19 +279,27 @@ pub fn run(args: Args) -> Result<()> {
     let mut directory = RunDirectory::open(&out, args.resume, s.group_commit())?;
     let show = !args.quiet && std::io::stderr().is_terminal();
     let mut progress = Progress::new(config.search.steps);
-    let stop = AtomicBool::new(false);
+    stop_on_ctrl_c();
+    let stop = &STOP;
     {
         let mut observers: Vec<&mut dyn Observer> = vec![&mut directory];
         if show {
             observers.push(&mut progress);
         }
         search
-            .run(&mut movers, &mut observers, &stop)
+            .run(&mut movers, &mut observers, stop)
             .with_context(|| format!("search in {}", out.display()))?;
     }
     let summary = search.summary();
     if args.json {
         crate::print_stdout(&(serde_json::to_string_pretty(&summary)? + "\n"))?;
+    }
+    if stop.load(Ordering::SeqCst) {
+        eprintln!(
+            "curvhop: interrupted after {} of {} steps; continue with --resume",
+            search.steps_done(),
+            config.search.steps
+        );
     }
     if !args.quiet {
         eprintln!(
