@@ -1,0 +1,150 @@
+//! A model whose engine goes away (an i-PI server without clients:
+//! `PotentialError::NoClient`) stops the search with its outputs and a
+//! checkpoint from before that round, and `--resume` then continues exactly
+//! as an uninterrupted run.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use atoms::Structure;
+use potentials::{LennardJones, Potential, PotentialError};
+use search::classify::Molecules;
+use search::moves::{CartesianMove, TrialMove};
+use search::store::DuplicateOptions;
+use search::{Acceptance, BasinSettings, Checkpoint, NoOutput, Observer, Search, SearchError};
+
+/// Lennard-Jones whose engine is gone from relaxation `gone` on (0 is the start's).
+struct Vanishing {
+    model: LennardJones,
+    gone: usize,
+    relaxations: AtomicUsize,
+}
+
+impl Potential for Vanishing {
+    fn name(&self) -> &str {
+        "vanishing-lj"
+    }
+
+    fn begin_relaxation(&self, _start: &Structure) {
+        self.relaxations.fetch_add(1, Ordering::SeqCst);
+    }
+
+    fn energy_forces(
+        &self,
+        structure: &Structure,
+        forces: &mut [[f64; 3]],
+    ) -> Result<f64, PotentialError> {
+        if self.relaxations.load(Ordering::SeqCst) > self.gone {
+            return Err(PotentialError::NoClient {
+                model: "ipi".into(),
+                address: "unix:/tmp/ipi_test".into(),
+                seconds: 1.0,
+                hint: "a client".into(),
+            });
+        }
+        self.model.energy_forces(structure, forces)
+    }
+}
+
+/// LJ7 near its minimum.
+fn cluster() -> Structure {
+    Structure::new(
+        vec![18; 7],
+        vec![
+            [0.0, 0.0, 0.0],
+            [1.1, 0.0, 0.0],
+            [0.55, 0.95, 0.0],
+            [0.55, 0.32, 0.9],
+            [-0.55, 0.95, 0.0],
+            [1.65, 0.95, 0.0],
+            [0.55, 0.32, -0.9],
+        ],
+    )
+}
+
+fn settings() -> BasinSettings {
+    BasinSettings {
+        steps: 8,
+        kt: 0.8,
+        acceptance: Acceptance::Lowest,
+        walkers: 2,
+        dissociation_check: false,
+        accept_dissociated: true,
+        new_contacts: search::NewContacts::Reject,
+        seed: 11,
+    }
+}
+
+fn movers() -> Vec<Box<dyn TrialMove>> {
+    (0..2)
+        .map(|_| Box::new(CartesianMove::new(0.3).expect("move")) as Box<dyn TrialMove>)
+        .collect()
+}
+
+/// Run `search` to its end; its minima energies and the checkpoint.
+fn finish(mut search: Search<'_>) -> (Result<(), SearchError>, Checkpoint) {
+    let mut none = NoOutput;
+    let result = {
+        let mut observers: Vec<&mut dyn Observer> = vec![&mut none];
+        search.run(&mut movers(), &mut observers, &AtomicBool::new(false))
+    };
+    (result, search.checkpoint())
+}
+
+fn energies(checkpoint: &Checkpoint) -> Vec<f64> {
+    checkpoint.minima.iter().map(|m| m.energy).collect()
+}
+
+#[test]
+fn no_client_stops_before_the_round_and_resume_continues_exactly() {
+    let start = cluster();
+    let molecules = || Molecules::detect(&start, 0.5).expect("molecules");
+    let new = |potential: &'static dyn Potential| {
+        Search::new(
+            potential,
+            start.clone(),
+            search::config::relax_defaults(),
+            molecules(),
+            DuplicateOptions::default(),
+            settings(),
+            serde_json::Value::Null,
+        )
+        .expect("search")
+    };
+    let lj: &'static LennardJones = Box::leak(Box::new(LennardJones::default()));
+    let (result, straight) = finish(new(lj));
+    assert!(result.is_ok(), "{result:?}");
+
+    // Gone after 3 relaxations: the start and round 1 (steps 1, 2) are
+    // relaxed; round 2 (steps 3, 4) meets the missing engine.
+    let vanishing: &'static Vanishing = Box::leak(Box::new(Vanishing {
+        model: LennardJones::default(),
+        gone: 3,
+        relaxations: AtomicUsize::new(0),
+    }));
+    let (result, checkpoint) = finish(new(vanishing));
+    match &result {
+        Err(error @ SearchError::Engine(_)) => {
+            let text = error.to_string();
+            assert!(text.contains("no client connected"), "{text}");
+            assert!(text.contains("--resume"), "{text}");
+        }
+        other => panic!("expected the engine error, got {other:?}"),
+    }
+    assert_eq!(
+        checkpoint.steps_done, 2,
+        "the round that met it is not counted"
+    );
+
+    let resumed = Search::resume(
+        lj,
+        checkpoint,
+        search::config::relax_defaults(),
+        molecules(),
+        settings(),
+    )
+    .expect("resume");
+    let (result, resumed) = finish(resumed);
+    assert!(result.is_ok(), "{result:?}");
+    assert_eq!(resumed.steps_done, 8);
+    assert_eq!(energies(&resumed), energies(&straight));
+}
