@@ -173,7 +173,7 @@ fn search(
     let deadline = Instant::now() + Duration::from_secs(60);
     let pid_of = |k: usize| loop {
         // A client's pid, from its first line in its log.
-        let text = std::fs::read_to_string(dir.join(format!("ipi-clients/{k}/client.log")))
+        let text = std::fs::read_to_string(dir.join(format!("ipi-clients/{name}/{k}/client.log")))
             .unwrap_or_default();
         if let Some(pid) = text
             .split_whitespace()

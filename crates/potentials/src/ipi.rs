@@ -52,12 +52,13 @@
 //!
 //! **Launching clients.** With `command`, the server starts that shell
 //! command once per expected client (`sh -c`), each in its own working
-//! directory `ipi-clients/K` of the current directory, with its output in
-//! `client.log` there, and starts it again when it exits (unless it exits
+//! directory `ipi-clients/NAME/K` of the current directory (NAME: the Unix
+//! socket's name, or `tcp-PORT`), with its output in `client.log` there, and starts it again when it exits (unless it exits
 //! within [`QUICK_EXIT`] of its start [`QUICK_EXITS`] times in a row: a
 //! command that cannot run is not restarted forever). `{address}` in the
 //! command becomes the socket path or the TCP host, `{name}` the Unix
-//! socket's NAME, `{port}` the TCP port. The processes (and their
+//! socket's NAME, `{port}` the TCP port, `{cwd}` the directory curvhop was
+//! started in. The processes (and their
 //! children: each runs in a process group of its own) are ended when the
 //! server ends, after `EXIT`.
 
@@ -606,7 +607,7 @@ impl IpiServer {
         let shared = &self.shared;
         let hint = match (&shared.options.command, &shared.address) {
             (Some(command), _) => format!(
-                "the launched command `{command}` does not connect; see ipi-clients/*/client.log"
+                "the launched command `{command}` does not connect; see ipi-clients/*/*/client.log"
             ),
             (None, Address::Unix(path)) => {
                 let name = unix_name(path);
@@ -963,7 +964,12 @@ struct Slot {
 
 impl Slot {
     fn new(k: usize, template: &str, address: &Address) -> Result<Self, String> {
-        let directory = PathBuf::from("ipi-clients").join(k.to_string());
+        // One tree per socket, so that two runs in one directory keep apart.
+        let label = match address {
+            Address::Unix(path) => unix_name(path).replace('/', "_"),
+            Address::Tcp { port, .. } => format!("tcp-{port}"),
+        };
+        let directory = PathBuf::from("ipi-clients").join(label).join(k.to_string());
         std::fs::create_dir_all(&directory)
             .map_err(|error| format!("cannot make {}: {error}", directory.display()))?;
         let directory = directory
@@ -1102,8 +1108,11 @@ fn launch_loop(shared: &Shared, mut slots: Vec<Slot>) {
     end_all(&mut slots);
 }
 
-/// `template` with `{address}`, `{name}` and `{port}` replaced.
+/// `template` with `{address}`, `{name}`, `{port}` and `{cwd}` replaced.
 pub fn substitute(template: &str, address: &Address) -> String {
+    let cwd = std::env::current_dir()
+        .map(|d| d.display().to_string())
+        .unwrap_or_else(|_| ".".into());
     let (address, name, port) = match address {
         Address::Unix(path) => (path.display().to_string(), unix_name(path), String::new()),
         Address::Tcp { host, port } => (host.clone(), String::new(), port.to_string()),
@@ -1112,6 +1121,7 @@ pub fn substitute(template: &str, address: &Address) -> String {
         .replace("{address}", &address)
         .replace("{name}", &name)
         .replace("{port}", &port)
+        .replace("{cwd}", &cwd)
 }
 
 /// NAME of `/tmp/ipi_NAME`, else the socket path itself.
