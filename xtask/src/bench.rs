@@ -34,6 +34,7 @@ const GROUPS: &[(&str, Group)] = &[
     ("valence", crate::valence::run),
     ("xtb", crate::xtb::run),
     ("search", crate::search::run),
+    ("ipi", crate::ipi::run),
 ];
 
 /// Names of the benchmark groups.

@@ -12,6 +12,7 @@
 mod bench;
 mod dic;
 mod internals;
+mod ipi;
 mod neighbours;
 mod paper;
 mod potentials;

@@ -8,7 +8,10 @@
 //! (an absolute path) is used as it is. `tcp:PORT` listens on 127.0.0.1
 //! only; `tcp:HOST:PORT` on the interface HOST names (e.g. `0.0.0.0` for
 //! clients on other machines). `tcp:0` lets the system choose a free port.
-//! A stale socket file left by an earlier run is removed; a file that is
+//! On TCP the server asks Linux for immediate ACKs (TCP_QUICKACK) before
+//! every read: ASE's client sends a message in several small writes
+//! without TCP_NODELAY, and each would otherwise wait ~40 ms for a delayed
+//! ACK. A stale socket file left by an earlier run is removed; a file that is
 //! not a socket is never touched. The socket file is made owner-only
 //! (mode 0600) right after it is bound, and removed when the server ends.
 //!
@@ -241,6 +244,13 @@ impl Stream {
                 s.set_write_timeout(timeout)
             }
             Stream::Tcp(s) => {
+                // Clients that do not set TCP_NODELAY (ASE's) send a message
+                // in several small writes; each waits for our ACK, which
+                // Linux delays by ~40 ms unless asked for at once. Linux
+                // drops quick-ACK mode by itself, so it is set before every
+                // read. Where the option does not exist, it does not matter.
+                #[cfg(target_os = "linux")]
+                let _ = rustix::net::sockopt::set_tcp_quickack(s, true);
                 s.set_read_timeout(timeout)?;
                 s.set_write_timeout(timeout)
             }
@@ -909,8 +919,8 @@ fn accept_loop(shared: &Shared, listener: &Listener) {
                 .accept()
                 .map(|(s, _)| (Stream::Unix(s), "unix".to_string())),
             Listener::Tcp(l) => l.accept().map(|(s, peer)| {
-                // ASE's client does not set TCP_NODELAY: without it on our
-                // side too, every cycle waits for a delayed ACK (~40 ms).
+                // Our messages go out in one write each; no Nagle delay on
+                // them (the client's small writes: see Stream::set_timeouts).
                 let _ = s.set_nodelay(true);
                 (Stream::Tcp(s), peer.to_string())
             }),
