@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::common::data;
 
-/// Hartree in eV and Bohr in Å, as `ase.units` (and `potentials::xtb`).
+/// Hartree in eV and Bohr in Å, as `ase.units` (and `curvhop_potentials::xtb`).
 const HARTREE: f64 = 27.211386024367243;
 const BOHR: f64 = 0.5291772105638411;
 

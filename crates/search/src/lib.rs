@@ -54,7 +54,7 @@ pub mod output;
 pub mod rng;
 
 pub use basin::{
-    Acceptance, BasinSettings, Checkpoint, NewContacts, Search, SearchError, StepRecord, Summary,
-    Totals, WalkerState,
+    Acceptance, BasinSettings, Checkpoint, EngineUnavailable, NewContacts, Search, SearchError,
+    StepRecord, Summary, Totals, WalkerState,
 };
 pub use observe::{NoOutput, Observer, ObserverError};
