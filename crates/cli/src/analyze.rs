@@ -11,8 +11,8 @@ use anyhow::{Context, Result};
 use search::StepRecord;
 
 use crate::plot::{Frame, Svg};
+use atoms::Selection;
 use minima::classify::Molecules;
-use minima::select::Selection;
 use minima::sites::{SiteKind, SurfaceSites};
 use search::config::Config;
 use search::output::{read_checkpoint, read_steps};
@@ -312,7 +312,7 @@ pub fn run(args: Args) -> Result<()> {
         None => Molecules::detect(&checkpoint.reference, bond_tolerance)?,
     };
     let anchor_atoms = match &args.anchor {
-        Some(text) => text.parse::<Selection>()?.atoms(&checkpoint.reference)?,
+        Some(text) => text.parse::<Selection>()?.indices(&checkpoint.reference)?,
         None => molecules.atoms().to_vec(),
     };
     let summary = serde_json::to_value(search_summary(dir)?)?;

@@ -28,7 +28,7 @@ pub struct Args {
     /// Join disconnected fragments through their closest atom pairs (auxiliary bonds).
     #[arg(long)]
     pub join_fragments: bool,
-    /// A subsystem for CDICs (atom selection: all, tag:K, index:0-3,7,
+    /// A subsystem for CDICs (atom selection: all, tag:K, tag:0-2, index:0-3,7,
     /// element:C,H, fixed, free); repeat for several. Without any, DICs of
     /// all free atoms are built.
     #[arg(long = "subsystem", value_name = "SEL")]
@@ -69,8 +69,8 @@ pub fn run(args: Args) -> Result<()> {
     let system = ConstrainedSystem::build(
         &structure,
         kind,
-        &args.subsystems,
-        &args.constrain,
+        &crate::selections(&args.subsystems)?,
+        &crate::constraints(&args.constrain)?,
         &dic_options,
     )
     .with_context(|| {

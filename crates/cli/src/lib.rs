@@ -100,3 +100,28 @@ pub fn print_stdout(text: &str) -> anyhow::Result<()> {
         _ => Ok(()),
     }
 }
+
+/// The atom selections of repeated `--subsystem SEL` flags, parsed as every
+/// key that takes atoms parses them ([`atoms::selection`]); a bad one is an
+/// error (exit code 1) naming the selection, not a usage error.
+pub fn selections(texts: &[String]) -> anyhow::Result<Vec<atoms::Selection>> {
+    texts
+        .iter()
+        .map(|text| {
+            text.parse()
+                .map_err(|e| anyhow::anyhow!("--subsystem: {e}"))
+        })
+        .collect()
+}
+
+/// The constraints of repeated `--constrain WHAT` flags, parsed as
+/// `[moves] constrain` parses them; a bad one is an error (exit code 1).
+pub fn constraints(texts: &[String]) -> anyhow::Result<Vec<constraints::Constraint>> {
+    texts
+        .iter()
+        .map(|text| {
+            text.parse()
+                .map_err(|e| anyhow::anyhow!("--constrain: {e}"))
+        })
+        .collect()
+}

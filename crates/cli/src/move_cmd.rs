@@ -99,8 +99,8 @@ pub fn run(args: Args) -> Result<()> {
         },
         fraction: args.fraction,
         step_width: args.step_width,
-        constrain: args.constrain.clone(),
-        subsystems: args.subsystems.clone(),
+        constrain: crate::constraints(&args.constrain)?,
+        subsystems: crate::selections(&args.subsystems)?,
         realize: match args.realize {
             RealizeArg::Curvilinear => Realization::Curvilinear,
             RealizeArg::Linear => Realization::Linear,

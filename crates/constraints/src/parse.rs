@@ -1,9 +1,11 @@
 //! Constraints as users write them (`--constrain stretches`, `stretch:3-7`).
 
 use std::fmt;
+use std::str::FromStr;
 
 use atoms::Selection;
 use internals::Kind;
+use serde::{Deserialize, Serialize};
 
 use crate::error::ConstraintError;
 
@@ -23,7 +25,12 @@ use crate::error::ConstraintError;
 /// | `translations`          | the subsystems' centre-of-mass translations          |
 /// | `rotations`             | the subsystems' rotations                            |
 /// | `atoms:SEL`             | Cartesian: the selected atoms do not move at all     |
-#[derive(Clone, Debug, PartialEq, Eq)]
+///
+/// SEL is an atom selection ([`atoms::selection`]). Serde reads and writes a
+/// constraint as its text, so a config file's `constrain = ["stretches"]`
+/// is parsed once, where it is read.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum Constraint {
     /// Every primitive of a kind (stretches: covalent bonds, not the
     /// auxiliary bonds that join fragments).
@@ -111,6 +118,28 @@ impl Constraint {
             return Err(error("an atom appears twice".into()));
         }
         Ok(Constraint::Primitive { kind, atoms })
+    }
+}
+
+impl FromStr for Constraint {
+    type Err = ConstraintError;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        Constraint::parse(text)
+    }
+}
+
+impl TryFrom<String> for Constraint {
+    type Error = ConstraintError;
+
+    fn try_from(text: String) -> Result<Self, Self::Error> {
+        Constraint::parse(&text)
+    }
+}
+
+impl From<Constraint> for String {
+    fn from(constraint: Constraint) -> String {
+        constraint.to_string()
     }
 }
 

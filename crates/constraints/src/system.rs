@@ -73,15 +73,14 @@ impl ConstrainedSystem {
     pub fn build(
         structure: &Structure,
         kind: CoordinateKind,
-        subsystems: &[String],
-        constrain: &[String],
+        subsystems: &[Selection],
+        constrain: &[Constraint],
         options: &DicOptions,
     ) -> Result<Self, ConstraintError> {
         structure.validate().map_err(dic::DicError::from)?;
-        let constraints: Vec<(String, Constraint)> = constrain
-            .iter()
-            .map(|t| Constraint::parse(t).map(|c| (t.clone(), c)))
-            .collect::<Result<_, _>>()?;
+        // Errors name each constraint by its text.
+        let constraints: Vec<(String, &Constraint)> =
+            constrain.iter().map(|c| (c.to_string(), c)).collect();
         let mut effective = structure.clone();
         let mut excluded = 0;
         for (text, c) in &constraints {
@@ -90,7 +89,7 @@ impl ConstrainedSystem {
                     .indices(structure)
                     .map_err(|e| ConstraintError::Parse {
                         text: text.clone(),
-                        reason: e.reason,
+                        reason: e.reason(),
                     })?;
                 for a in atoms {
                     if !effective.fixed[a] {
@@ -104,7 +103,7 @@ impl ConstrainedSystem {
             CoordinateKind::Dic => {
                 if let Some(s) = subsystems.first() {
                     return Err(ConstraintError::Parse {
-                        text: s.clone(),
+                        text: s.to_string(),
                         reason: "subsystems need CDICs (`--coords cdic`)".into(),
                     });
                 }
@@ -114,12 +113,10 @@ impl ConstrainedSystem {
                 let groups = if subsystems.is_empty() {
                     free_fragments(&effective, options)?
                 } else {
-                    let mut groups = Vec::new();
-                    for text in subsystems {
-                        let atoms = Selection::parse(text)?.indices(&effective)?;
-                        groups.push(atoms);
-                    }
-                    groups
+                    subsystems
+                        .iter()
+                        .map(|selection| selection.indices(&effective))
+                        .collect::<Result<_, _>>()?
                 };
                 CoordinateSystem::cdic(&effective, &groups, options)?
             }

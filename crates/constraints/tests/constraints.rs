@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use atoms::Structure;
-use curvhop_constraints::{ConstrainedSystem, ConstraintError, CoordinateKind};
+use atoms::{Selection, Structure};
+use curvhop_constraints::{ConstrainedSystem, Constraint, ConstraintError, CoordinateKind};
 use dic::{Coordinate, DicOptions};
 use internals::{Connectivity, Geometry, Kind};
 use proptest::prelude::*;
@@ -41,8 +41,14 @@ fn build(
     subsystems: &[&str],
     constrain: &[&str],
 ) -> Result<ConstrainedSystem, ConstraintError> {
-    let subsystems: Vec<String> = subsystems.iter().map(|x| x.to_string()).collect();
-    let constrain: Vec<String> = constrain.iter().map(|x| x.to_string()).collect();
+    let subsystems: Vec<Selection> = subsystems
+        .iter()
+        .map(|x| x.parse().map_err(ConstraintError::Selection))
+        .collect::<Result<_, _>>()?;
+    let constrain: Vec<Constraint> = constrain
+        .iter()
+        .map(|x| x.parse())
+        .collect::<Result<_, _>>()?;
     ConstrainedSystem::build(s, kind, &subsystems, &constrain, &DicOptions::default())
 }
 

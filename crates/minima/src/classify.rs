@@ -10,10 +10,8 @@
 //! of its molecular fragments, e.g. `CH3 + H` (a rearranged but connected
 //! molecule, e.g. an isomer, is reported as dissociated with one fragment).
 
-use atoms::Structure;
+use atoms::{Selection, SelectionError, Structure};
 use serde::{Deserialize, Serialize};
-
-use crate::select::{Selection, SelectionError};
 
 /// Why molecules could not be set up or checked.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -140,7 +138,7 @@ impl Molecules {
     ) -> Result<Self, ClassifyError> {
         let groups = selections
             .iter()
-            .map(|s| s.atoms(reference).map(sorted_unique))
+            .map(|s| s.indices(reference))
             .collect::<Result<Vec<_>, _>>()?;
         Self::from_groups(reference, groups, bond_tolerance)
     }

@@ -4,6 +4,5 @@
 
 pub mod classify;
 pub mod geometry;
-pub mod select;
 pub mod sites;
 pub mod store;

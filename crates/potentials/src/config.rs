@@ -22,7 +22,8 @@
 //! ```
 //!
 //! A composite model names its parts by atom selection (`all`, `tag:K`,
-//! `index:0-3,7`, `element:C,H`, `fixed`, `free`), each with a model and
+//! `tag:0-2`, `index:0-3,7`, `element:C,H`, `fixed`, `free`; the grammar of
+//! [`atoms::selection`]), each with a model and
 //! that model's options, and the coupling between parts (Lennard-Jones with
 //! UFF/INTERFACE parameters by default; `kind = "none"` for none):
 //!
@@ -117,8 +118,8 @@ pub struct CompositeConfig {
 /// One `[[potential.parts]]` table: `atoms = SEL`, `kind = …` and that model's options.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PartConfig {
-    /// The atom selection, e.g. `"tag:0"` or `"element:Ag"`.
-    pub atoms: String,
+    /// The atom selection, e.g. `"tag:0"` or `"element:Ag"` (the grammar of [`atoms::selection`]).
+    pub atoms: atoms::Selection,
     /// `false` to evaluate the part without the structure's cell and
     /// periodicity (an isolated molecule; default `true`).
     #[serde(default = "yes", skip_serializing_if = "is_true")]
@@ -477,9 +478,11 @@ impl CompositeConfig {
                     reason: "a part cannot itself be a composite model".into(),
                 });
             }
-            let atoms = atoms::selection::select(reference, &part.atoms)
+            let atoms = part
+                .atoms
+                .indices(reference)
                 .map_err(|error| invalid(error.to_string()))?;
-            let label = format!("{} on {}", part.model.kind(), part.atoms.trim());
+            let label = format!("{} on {}", part.model.kind(), part.atoms);
             let mut sub = sub_structure(reference, &atoms);
             if !part.periodic {
                 sub.cell = None;

@@ -78,7 +78,7 @@ fn the_design_example_parses_and_builds_for_ch4_on_ag() -> Result<(), String> {
         return Err(format!("not a composite: {config:?}"));
     };
     assert_eq!(composite.parts.len(), 2);
-    assert_eq!(composite.parts[0].atoms, "tag:0");
+    assert_eq!(composite.parts[0].atoms.to_string(), "tag:0");
     assert_eq!(composite.parts[0].model.kind(), "valence");
     assert!(matches!(
         composite.coupling,
@@ -142,10 +142,12 @@ fn composite_mistakes_are_named() {
         },
         Err(error) => panic!("{error}"),
     };
-    // A selection that does not parse names the part and the selection.
-    let error = build_error(&DESIGN_EXAMPLE.replace("tag:0", "tags:0"));
+    // A selection that does not parse is an error of the file itself, naming
+    // the selection and what is expected (a config file's reader maps it to
+    // the line of the `atoms` key: see curvhop_search::config).
+    let error = parse_error(&DESIGN_EXAMPLE.replace("tag:0", "tags:0"));
     assert!(
-        error.contains("parts[0].atoms") && error.contains("tags:0"),
+        error.contains("invalid atom selection `tags:0`") && error.contains("expected all"),
         "{error}"
     );
     // Atoms left out of every part.

@@ -38,7 +38,7 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::basin::{Acceptance, NewContacts};
 use crate::moves::MoveOptions;
-use minima::select::Selection;
+use atoms::Selection;
 use minima::store::DuplicateOptions;
 use relax::RelaxOptions;
 
@@ -121,7 +121,7 @@ pub struct SearchOptions {
     /// change is a new contact between molecule atoms (default, the seed
     /// paper's rule: it counts as a dissociation) or `"relax"` it.
     pub new_contacts: NewContacts,
-    /// The molecules (atom selections); default: the bonded fragments of
+    /// The molecules (atom selections, the grammar of [`atoms::selection`]); default: the bonded fragments of
     /// H, B, C, N, O, F, Si, P, S, Cl, As, Se, Br, Te, I atoms.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub molecules: Option<Vec<Selection>>,
@@ -293,17 +293,20 @@ fn explain(text: &str, file: &str, error: &toml::de::Error) -> ConfigError {
     let unknown_field = message.starts_with("unknown field");
     let unknown_variant = message.starts_with("unknown variant");
     let mut text_message = message.clone();
-    if (unknown_field || unknown_variant) && !words.is_empty() {
-        let word = words[0];
-        let candidates: Vec<&str> = words[1..].to_vec();
-        // Internally tagged tables (e.g. [potential]) report the whole table's
-        // span: find the word itself from there on.
+    // Internally tagged tables (e.g. [potential]) report the whole table's
+    // span: find the word the message names (a key, a value such as an atom
+    // selection) from there on.
+    if let Some(word) = words.first().filter(|w| !w.is_empty()) {
         let from = offset.unwrap_or(0).min(text.len());
         if !text[from..].starts_with(word)
             && let Some(at) = text[from..].find(word)
         {
             offset = Some(from + at);
         }
+    }
+    if (unknown_field || unknown_variant) && !words.is_empty() {
+        let word = words[0];
+        let candidates: Vec<&str> = words[1..].to_vec();
         let table = offset.and_then(|o| table_at(text, o));
         text_message = if table.as_deref() == Some(word) {
             format!("unknown table `{word}`")
@@ -329,22 +332,54 @@ fn explain(text: &str, file: &str, error: &toml::de::Error) -> ConfigError {
     }
 }
 
+/// Parse TOML `text` into `T`; `file` names it in errors. Every TOML input
+/// of the program is read through here, so every error names file, line and
+/// column, and a misspelt key or value the nearest valid one.
+pub fn from_toml<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| explain(text, file, &e))
+}
+
+/// Read the TOML file at `path` into `T`, with [`from_toml`]'s errors; also
+/// returns the text, for errors found later that name a key's line ([`key_line`]).
+pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(T, String), ConfigError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+        file: file.clone(),
+        message: e.to_string(),
+    })?;
+    Ok((from_toml(&text, &file)?, text))
+}
+
+/// The tables of a config file that `curvhop energy` and `curvhop relax
+/// --config FILE` take (other tables are other subcommands' business).
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+pub struct ModelTables {
+    /// The `[potential]` table.
+    pub potential: Option<PotentialConfig>,
+    /// The `[relax]` table.
+    pub relax: Option<RelaxOptions>,
+}
+
+impl ModelTables {
+    /// Read the `[potential]` and `[relax]` tables of the file at `path`.
+    pub fn read(path: &Path) -> Result<Self, ConfigError> {
+        Ok(read_toml(path)?.0)
+    }
+}
+
 impl Config {
     /// Parse a config from `text`; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| explain(text, file, &e))?;
+        let config: Config = from_toml(text, file)?;
         config.validate(text, file)?;
         Ok(config)
     }
 
     /// Read and parse the config file at `path`.
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
-            file: file.clone(),
-            message: e.to_string(),
-        })?;
-        Self::parse(&text, &file)
+        let (config, text): (Config, String) = read_toml(path)?;
+        config.validate(&text, &path.display().to_string())?;
+        Ok(config)
     }
 
     /// The structure file's path, relative paths taken from the config file's directory.
@@ -489,7 +524,73 @@ mod tests {
         )?;
         assert_eq!(full.search.kt(), 0.8);
         assert_eq!(full.search.acceptance, Acceptance::Current);
-        assert_eq!(full.search.molecules, Some(vec![Selection::Tags(vec![0])]));
+        assert_eq!(
+            full.search.molecules,
+            Some(vec![Selection::Tags(vec![(0, 0)])])
+        );
+        Ok(())
+    }
+
+    /// Every key that takes atoms reads one grammar: the same texts are
+    /// accepted (and rejected) by `[search] molecules`, `[moves] subsystems`,
+    /// `[moves] constrain = ["atoms:SEL"]` and a composite part's `atoms`.
+    #[test]
+    fn every_key_that_takes_atoms_accepts_the_same_selections() -> Result<(), ConfigError> {
+        // The four keys, on lines 5, 8, 11 and 12, each given its own text.
+        let config_of = |texts: [&str; 4]| {
+            let [part, molecules, subsystems, constrain] = texts;
+            format!(
+                "structure = \"a.xyz\"\n[potential]\nkind = \"composite\"\n\
+                 [[potential.parts]]\natoms = \"{part}\"\nkind = \"lj\"\n\
+                 [search]\nmolecules = [\"{molecules}\"]\n\
+                 [moves]\ncoords = \"cdic\"\nsubsystems = [\"{subsystems}\"]\nconstrain = [\"atoms:{constrain}\"]\n"
+            )
+        };
+        let config_with = |text: &str| config_of([text; 4]);
+        for text in [
+            "all",
+            "fixed",
+            "free",
+            "tag:0",
+            "tag:0-1",
+            "tag:-1,2",
+            "index:0-3,7",
+            "element:C,H",
+        ] {
+            let expected: Selection =
+                text.parse()
+                    .map_err(|e: atoms::SelectionError| ConfigError::Read {
+                        file: text.into(),
+                        message: e.to_string(),
+                    })?;
+            let config = Config::parse(&config_with(text), "run.toml")?;
+            assert_eq!(
+                config.search.molecules,
+                Some(vec![expected.clone()]),
+                "{text}"
+            );
+            assert_eq!(config.moves.subsystems, vec![expected.clone()], "{text}");
+            assert_eq!(
+                config.moves.constrain,
+                vec![constraints::Constraint::Atoms(expected.clone())],
+                "{text}"
+            );
+            match &config.potential {
+                PotentialConfig::Composite(c) => assert_eq!(c.parts[0].atoms, expected),
+                other => panic!("{other:?}"),
+            }
+        }
+        for text in ["tags:0", "tag:q", "index:-1", "element:Xx", "all:1"] {
+            for (key, line) in [5, 8, 11, 12].into_iter().enumerate() {
+                let mut texts = ["all"; 4];
+                texts[key] = text;
+                let e = error(&config_of(texts));
+                assert!(e.contains(&format!("`{text}`")), "{text}: {e}");
+                // The key's own line (for the composite part, not the
+                // [potential] header that serde reports).
+                assert!(e.starts_with(&format!("run.toml:{line}:")), "{text}: {e}");
+            }
+        }
         Ok(())
     }
 

@@ -31,7 +31,7 @@
 //! generator, so a search and its resumption make the same moves.
 
 use atoms::Structure;
-use constraints::{ConstrainedSystem, ConstraintError, CoordinateKind};
+use constraints::{ConstrainedSystem, Constraint, ConstraintError, CoordinateKind};
 use dic::{DicError, DicOptions};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
@@ -273,10 +273,11 @@ pub struct MoveOptions {
     pub step_width: f64,
     /// Constraints (`stretches`, `bends`, `torsions`, `stretch:I-J`,
     /// `translations`, `rotations`, `atoms:SEL`, …; default none).
-    pub constrain: Vec<String>,
-    /// Subsystem selections for CDICs (`tag:0`, …; default: every connected
+    pub constrain: Vec<Constraint>,
+    /// Subsystem selections for CDICs (`tag:0`, …, the grammar of
+    /// [`atoms::selection`]; default: every connected
     /// fragment of free atoms).
-    pub subsystems: Vec<String>,
+    pub subsystems: Vec<atoms::Selection>,
     /// How a curvilinear step is realized (default `curvilinear`).
     pub realize: Realization,
     /// Keep the coordinates built from the first structure for every move
@@ -335,13 +336,10 @@ impl MoveOptions {
             )));
         }
         if self.coords == MoveCoordinates::Cartesian {
-            for text in &self.constrain {
-                if !matches!(
-                    constraints::Constraint::parse(text),
-                    Ok(constraints::Constraint::Atoms(_))
-                ) {
+            for constraint in &self.constrain {
+                if !matches!(constraint, Constraint::Atoms(_)) {
                     return Err(MoveError::InvalidSetting(format!(
-                        "constraint `{text}` needs curvilinear coordinates (coords = dic or cdic); \
+                        "constraint `{constraint}` needs curvilinear coordinates (coords = dic or cdic); \
                          Cartesian moves take only atoms:SEL"
                     )));
                 }
@@ -362,14 +360,12 @@ pub fn build_move(
     match options.coords {
         MoveCoordinates::Cartesian => {
             let mut excluded = Vec::new();
-            for text in &options.constrain {
-                if let Ok(constraints::Constraint::Atoms(selection)) =
-                    constraints::Constraint::parse(text)
-                {
+            for constraint in &options.constrain {
+                if let Constraint::Atoms(selection) = constraint {
                     excluded.extend(selection.indices(reference).map_err(|e| {
                         MoveError::Coordinates(ConstraintError::Parse {
-                            text: text.clone(),
-                            reason: e.reason,
+                            text: constraint.to_string(),
+                            reason: e.reason(),
                         })
                     })?);
                 }

@@ -5,6 +5,7 @@
 use std::sync::atomic::AtomicBool;
 
 use atoms::Structure;
+use constraints::Constraint;
 use curvhop_search::moves::{CartesianMove, TrialMove};
 use curvhop_search::{
     Acceptance, BasinSettings, Checkpoint, Observer, ObserverError, Search, SearchError, StepRecord,
@@ -14,6 +15,14 @@ use minima::store::DuplicateOptions;
 use potentials::LennardJones;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
+
+/// A constraint as a config file writes it.
+fn constraint(text: &str) -> Constraint {
+    match text.parse() {
+        Ok(c) => c,
+        Err(e) => panic!("{text}: {e}"),
+    }
+}
 
 /// Cambridge Cluster Database global minimum of LJ13 (ε = σ = 1).
 const LJ13_GLOBAL_MINIMUM: f64 = -44.326801;
@@ -302,7 +311,7 @@ fn steps_whose_every_draw_hits_a_wall_fail_with_a_reason() -> Result<(), SearchE
         Err(e) => panic!("{e}"),
     };
     let options = curvhop_search::moves::MoveOptions {
-        constrain: vec!["stretches".into()],
+        constrain: vec![constraint("stretches")],
         step_width: 30.0,
         max_redraws: 2,
         shorten_last: false,

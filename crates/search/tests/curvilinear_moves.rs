@@ -3,11 +3,20 @@
 
 use std::path::PathBuf;
 
-use atoms::Structure;
+use atoms::{Selection, Structure};
+use constraints::Constraint;
 use curvhop_search::moves::{MoveCoordinates, MoveError, MoveOptions, Realization, build_move};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
+
+/// A constraint as a config file writes it.
+fn constraint(text: &str) -> Constraint {
+    match text.parse() {
+        Ok(c) => c,
+        Err(e) => panic!("{text}: {e}"),
+    }
+}
 
 fn data(name: &str) -> Structure {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -136,7 +145,7 @@ fn constrained_stretches_hold_exactly_when_curvilinear_and_drift_when_linear()
         let mut mover = build_move(
             &MoveOptions {
                 realize,
-                constrain: vec!["stretches".into()],
+                constrain: vec![constraint("stretches")],
                 fraction: 0.5,
                 ..options(MoveCoordinates::Dic, 1.0)
             },
@@ -164,13 +173,13 @@ fn fixed_atoms_never_move_and_cdic_counts_match_the_adsorbate() -> Result<(), Mo
         for (coords, constrain) in [
             (MoveCoordinates::Cartesian, vec![]),
             (MoveCoordinates::Dic, vec![]),
-            (MoveCoordinates::Cdic, vec!["stretches".to_string()]),
+            (MoveCoordinates::Cdic, vec![constraint("stretches")]),
             (MoveCoordinates::Cdic, vec![]),
         ] {
             let mut mover = build_move(
                 &MoveOptions {
                     subsystems: if coords == MoveCoordinates::Cdic {
-                        vec!["tag:0".into()]
+                        vec![Selection::Tags(vec![(0, 0)])]
                     } else {
                         vec![]
                     },
@@ -254,8 +263,8 @@ proptest! {
         let before = bonds(&start);
         let opts = MoveOptions {
             coords: MoveCoordinates::Cdic,
-            subsystems: vec!["tag:0".into()],
-            constrain: vec!["stretches".into()],
+            subsystems: vec![Selection::Tags(vec![(0, 0)])],
+            constrain: vec![constraint("stretches")],
             step_width,
             ..MoveOptions::default()
         };
@@ -286,7 +295,7 @@ fn retinoic_acid_back_transformation_up_to_dr_2_5() -> Result<(), MoveError> {
     let mut converged = 0;
     let mut unreachable = Vec::new();
     for (k, dr) in [0.5, 1.0, 1.5, 2.0, 2.5].into_iter().enumerate() {
-        for (constrain, fraction) in [(vec![], 0.25), (vec!["stretches".to_string()], 1.0)] {
+        for (constrain, fraction) in [(vec![], 0.25), (vec![constraint("stretches")], 1.0)] {
             let held = !constrain.is_empty();
             let mut mover = build_move(
                 &MoveOptions {
@@ -338,7 +347,7 @@ fn retinoic_acid_back_transformation_up_to_dr_2_5() -> Result<(), MoveError> {
 fn a_152_atom_alkane_moves() -> Result<(), MoveError> {
     let start = alkane(50);
     assert_eq!(start.len(), 152);
-    for constrain in [vec![], vec!["stretches".to_string()]] {
+    for constrain in [vec![], vec![constraint("stretches")]] {
         let mut mover = build_move(
             &MoveOptions {
                 constrain,
@@ -365,24 +374,30 @@ fn bad_options_are_errors() {
             ..MoveOptions::default()
         },
         MoveOptions {
-            subsystems: vec!["tag:0".into()],
+            subsystems: vec![Selection::Tags(vec![(0, 0)])],
             ..MoveOptions::default()
         },
         MoveOptions {
             coords: MoveCoordinates::Cartesian,
-            constrain: vec!["stretches".into()],
+            constrain: vec![constraint("stretches")],
             ..MoveOptions::default()
         },
         MoveOptions {
-            constrain: vec!["bonds".into()],
+            // A constraint on atoms of no one block (`bonds` does not even
+            // parse: `[moves] constrain` is typed).
+            constrain: vec![constraint("stretch:0-999")],
             ..MoveOptions::default()
         },
         MoveOptions {
             coords: MoveCoordinates::Cdic,
-            subsystems: vec!["tag:x".into()],
+            // A subsystem beyond the structure's atoms (the text `tag:x`
+            // does not even parse: `[moves] subsystems` is typed).
+            subsystems: vec![Selection::Indices(vec![(0, 999)])],
             ..MoveOptions::default()
         },
     ];
+    assert!("tag:x".parse::<Selection>().is_err());
+    assert!("bonds".parse::<Constraint>().is_err());
     for options in bad {
         assert!(build_move(&options, &start).is_err(), "{options:?}");
     }
@@ -403,7 +418,7 @@ fn a_step_that_always_hits_a_wall_is_shortened_or_a_clear_error() -> Result<(), 
         ],
     );
     let base = MoveOptions {
-        constrain: vec!["stretches".into()],
+        constrain: vec![constraint("stretches")],
         max_redraws: 3,
         ..options(MoveCoordinates::Dic, 30.0)
     };
@@ -457,7 +472,7 @@ fn redraws_give_every_seed_a_move_at_dr_2_5() -> Result<(), MoveError> {
     let start = data("retinoic_acid.extxyz");
     let before = bonds(&start);
     let base = MoveOptions {
-        constrain: vec!["stretches".into()],
+        constrain: vec![constraint("stretches")],
         ..options(MoveCoordinates::Dic, 2.5)
     };
     let mut single = build_move(
