@@ -202,7 +202,9 @@ fn bad_parameters_and_configs_are_errors_naming_the_key() {
     let config = temporary("bad.toml", "[potential]\nkind = \"lj\"\nsigmaa = 3.0\n");
     let error = failure(&["energy", &slab, "--config", &config.to_string_lossy()]);
     assert!(
-        error.contains("sigmaa") && error.contains("bad.toml:"),
+        error.contains("sigmaa")
+            && error.contains("bad.toml:3:")
+            && error.contains("did you mean `sigma`?"),
         "{error}"
     );
     let none = temporary("none.toml", "[search]\nsteps = 3\n");

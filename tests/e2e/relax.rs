@@ -244,7 +244,8 @@ fn bad_input_names_what_is_wrong() {
     assert_eq!(output.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&output.stderr).contains("/nonexistent/start.extxyz"));
 
-    // An unknown key in the [relax] table of a config names the key.
+    // An unknown key in the [relax] table of a config names the key, its
+    // line and the nearest valid key.
     let config = temporary("bad-relax.toml");
     let written = std::fs::write(
         &config,
@@ -255,7 +256,9 @@ fn bad_input_names_what_is_wrong() {
     assert_eq!(output.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
-        stderr.contains("optimiser") && stderr.contains(":4"),
+        stderr.contains("optimiser")
+            && stderr.contains(":4")
+            && stderr.contains("did you mean `optimizer`?"),
         "{stderr}"
     );
     let _ = std::fs::remove_file(&start);

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use atoms::Structure;
 use potentials::{ParameterOverrides, Potential, PotentialConfig};
-use serde::Deserialize;
+use search::config::ModelTables;
 
 /// How to choose the energy model (flatten into a subcommand's `Args`).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -32,13 +32,6 @@ pub struct PotentialArgs {
     /// Morse range parameter ρ (morse).
     #[arg(long, value_name = "RHO", allow_negative_numbers = true)]
     pub rho: Option<f64>,
-}
-
-/// A config file as far as the energy model is concerned: other tables are
-/// other subcommands' business.
-#[derive(Deserialize)]
-struct ConfigFile {
-    potential: Option<PotentialConfig>,
 }
 
 impl PotentialArgs {
@@ -82,19 +75,7 @@ fn default_for(structure: &Structure) -> Result<PotentialConfig> {
 
 /// The `[potential]` table of the TOML file at `path`.
 pub fn read_config(path: &Path) -> Result<PotentialConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let file: ConfigFile = toml::from_str(&text).map_err(|error| {
-        let line = error
-            .span()
-            .map(|span| 1 + text[..span.start.min(text.len())].matches('\n').count());
-        let message = error.message().trim_end().to_string();
-        match line {
-            Some(line) => anyhow::anyhow!("{}:{line}: {message}", path.display()),
-            None => anyhow::anyhow!("{}: {message}", path.display()),
-        }
-    })?;
-    file.potential.with_context(|| {
+    ModelTables::read(path)?.potential.with_context(|| {
         format!(
             "{} has no [potential] table (expected e.g. `[potential]` and `kind = \"emt\"`)",
             path.display()

@@ -1,13 +1,13 @@
 //! `curvhop relax FILE`: a local relaxation of one structure.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use atoms::{PerAtom, Structure};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use relax::{OptimizerKind, RelaxOptions, relax_observed};
-use serde::Deserialize;
+use search::config::ModelTables;
 
 use crate::potential_args::PotentialArgs;
 
@@ -51,16 +51,10 @@ fn optimizer_parser() -> impl TypedValueParser<Value = OptimizerKind> {
         .map(|name| name.parse::<OptimizerKind>().unwrap_or_default())
 }
 
-/// A config file as far as relaxation is concerned: its optional `[relax]` table.
-#[derive(Deserialize)]
-struct ConfigFile {
-    relax: Option<RelaxOptions>,
-}
-
 /// The relaxation options: the config's `[relax]` table (if any), then the flags.
 fn options(args: &Args) -> Result<RelaxOptions> {
     let mut options = match &args.potential.config {
-        Some(path) => read_relax_table(path)?.unwrap_or_default(),
+        Some(path) => ModelTables::read(path)?.relax.unwrap_or_default(),
         None => RelaxOptions::default(),
     };
     if let Some(fmax) = args.fmax {
@@ -77,22 +71,6 @@ fn options(args: &Args) -> Result<RelaxOptions> {
     }
     options.validate()?;
     Ok(options)
-}
-
-fn read_relax_table(path: &Path) -> Result<Option<RelaxOptions>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let file: ConfigFile = toml::from_str(&text).map_err(|error| {
-        let line = error
-            .span()
-            .map(|span| 1 + text[..span.start.min(text.len())].matches('\n').count());
-        let message = error.message().trim_end().to_string();
-        match line {
-            Some(line) => anyhow::anyhow!("{}:{line}: [relax]: {message}", path.display()),
-            None => anyhow::anyhow!("{}: [relax]: {message}", path.display()),
-        }
-    })?;
-    Ok(file.relax)
 }
 
 /// Run `curvhop relax`.
