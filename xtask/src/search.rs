@@ -25,7 +25,7 @@ use potentials::{LennardJones, Potential};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use search::config::{Config, SearchOptions};
-use search::moves::{CartesianMove, MoveCoordinates, TrialMove, build_move};
+use search::moves::{CartesianMove, TrialMove};
 use search::output::RunDirectory;
 use search::{Acceptance, BasinSettings, NoOutput, Observer, ObserverError, Search};
 
@@ -548,43 +548,24 @@ fn ch4_walkers(rows: &mut Vec<Row>) -> Result<()> {
     let config = Config::read(&config_path)?;
     let structure = atoms::io::read_first(&config.structure_path(&config_path))?;
     let potential = config.potential.build(&structure)?;
-    let s = &config.search;
-    let dissociation_check = s
-        .dissociation_check
-        .unwrap_or(config.moves.coords != MoveCoordinates::Cartesian);
-    let molecules = match &s.molecules {
-        Some(selections) => Molecules::from_selections(&structure, selections, s.bond_tolerance)?,
-        None => Molecules::detect(&structure, s.bond_tolerance)?,
-    };
+    let molecules = config.molecules(&structure)?;
     let case = format!("CH4/Ag(111), composite model, {CH4_STEPS} steps, on disk");
     let mut rates = Vec::new();
     for walkers in [1, 2] {
-        let settings = BasinSettings {
-            steps: CH4_STEPS,
-            kt: s.kt(),
-            acceptance: s.acceptance,
-            walkers,
-            dissociation_check,
-            accept_dissociated: s.accept_dissociated.unwrap_or(!dissociation_check),
-            new_contacts: s.new_contacts,
-            seed: config.seed,
-        };
+        let mut config = config.clone();
+        config.search.steps = CH4_STEPS;
+        config.search.walkers = walkers;
         let dir = bench_dir()?.join(format!("search-ch4-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let began = Instant::now();
-        let mut search = Search::new(
+        let mut search = config.search(
             potential.as_ref(),
             structure.clone(),
-            config.relax.clone(),
             molecules.clone(),
-            config.duplicates.clone(),
-            settings,
             serde_json::Value::Null,
         )?;
-        let mut movers = (0..walkers)
-            .map(|_| build_move(&config.moves, &structure))
-            .collect::<Result<Vec<_>, _>>()?;
-        let mut directory = RunDirectory::open(&dir, false, s.group_commit())?;
+        let mut movers = config.movers(&structure)?;
+        let mut directory = RunDirectory::open(&dir, false, config.search.group_commit())?;
         search.run(&mut movers, &mut [&mut directory], &AtomicBool::new(false))?;
         let rate = CH4_STEPS as f64 / began.elapsed().as_secs_f64();
         let _ = std::fs::remove_dir_all(&dir);

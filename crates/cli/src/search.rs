@@ -9,9 +9,8 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use minima::classify::Molecules;
 use search::config::Config;
-use search::moves::{MoveCoordinates, TrialMove, build_move};
 use search::output::{RunDirectory, read_checkpoint};
-use search::{BasinSettings, Observer, ObserverError, Search, StepRecord};
+use search::{Observer, ObserverError, Search, StepRecord};
 
 /// Run a basin-hopping search described by a TOML config file.
 #[derive(Debug, clap::Args)]
@@ -44,17 +43,6 @@ pub fn default_out(config: &Path) -> PathBuf {
         .file_stem()
         .map_or_else(|| "curvhop".into(), |s| s.to_string_lossy().into_owned());
     PathBuf::from(format!("{stem}-search"))
-}
-
-/// One trial move per walker, as `[moves]` asks.
-fn build_movers(
-    config: &Config,
-    reference: &atoms::Structure,
-    walkers: usize,
-) -> Result<Vec<Box<dyn TrialMove>>> {
-    (0..walkers)
-        .map(|_| build_move(&config.moves, reference).context("[moves]"))
-        .collect()
 }
 
 /// The progress bar on stderr: step, acceptance, unique minima, lowest energy, ETA.
@@ -184,32 +172,16 @@ pub fn run(args: Args) -> Result<()> {
         .potential
         .build_with(&structure, Some(&crate::worker::command()?))
         .with_context(|| format!("{}: [potential]", args.config.display()))?;
-    let s = &config.search;
-    let dissociation_check = s
-        .dissociation_check
-        .unwrap_or(config.moves.coords != MoveCoordinates::Cartesian);
-    let settings = BasinSettings {
-        steps: s.steps,
-        kt: s.kt(),
-        acceptance: s.acceptance,
-        walkers: s.walkers,
-        dissociation_check,
-        accept_dissociated: s.accept_dissociated.unwrap_or(!dissociation_check),
-        new_contacts: s.new_contacts,
-        seed: config.seed,
-    };
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| default_out(&args.config));
     let context = context(&config)?;
-    let mut movers = build_movers(&config, &structure, s.walkers)?;
+    let mut movers = config.movers(&structure).context("[moves]")?;
     let molecules_for = |reference: &atoms::Structure| -> Result<Molecules> {
-        match &s.molecules {
-            Some(selections) => Molecules::from_selections(reference, selections, s.bond_tolerance),
-            None => Molecules::detect(reference, s.bond_tolerance),
-        }
-        .with_context(|| format!("{}: [search] molecules", args.config.display()))
+        config
+            .molecules(reference)
+            .with_context(|| format!("{}: [search] molecules", args.config.display()))
     };
     let mut search = if args.resume {
         let checkpoint = read_checkpoint(&out)?;
@@ -229,26 +201,12 @@ pub fn run(args: Args) -> Result<()> {
             );
         }
         let molecules = molecules_for(&checkpoint.reference)?;
-        Search::resume(
-            potential.as_ref(),
-            checkpoint,
-            config.relax.clone(),
-            molecules,
-            settings,
-        )?
+        config.resume(potential.as_ref(), checkpoint, molecules)?
     } else {
-        Search::new(
-            potential.as_ref(),
-            structure.clone(),
-            config.relax.clone(),
-            molecules_for(&structure)?,
-            config.duplicates.clone(),
-            settings,
-            context,
-        )?
+        let molecules = molecules_for(&structure)?;
+        config.search(potential.as_ref(), structure.clone(), molecules, context)?
     };
-    search.set_max_worker_deaths(s.max_worker_deaths);
-    let mut directory = RunDirectory::open(&out, args.resume, s.group_commit())?;
+    let mut directory = RunDirectory::open(&out, args.resume, config.search.group_commit())?;
     let show = !args.quiet && std::io::stderr().is_terminal();
     let mut progress = Progress::new(config.search.steps);
     let stop = AtomicBool::new(false);

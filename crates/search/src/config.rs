@@ -37,9 +37,12 @@ use potentials::config::PotentialConfig;
 use serde::{Deserialize, Serialize};
 
 pub use crate::basin::{Acceptance, NewContacts};
-use crate::moves::MoveOptions;
-use atoms::Selection;
+use crate::basin::{BasinSettings, Checkpoint, Search, SearchError};
+use crate::moves::{MoveCoordinates, MoveError, MoveOptions, TrialMove, build_move};
+use atoms::{Selection, Structure};
+use minima::classify::{ClassifyError, Molecules};
 use minima::store::DuplicateOptions;
+use potentials::Potential;
 use relax::RelaxOptions;
 
 /// Boltzmann's constant in eV/K (CODATA 2018).
@@ -488,6 +491,93 @@ impl Config {
             });
         }
         Ok(())
+    }
+}
+
+/// The one way from a config to a search, for the program and xtask alike.
+impl Config {
+    /// The config a search was started with, from its checkpoint's context
+    /// (the resolved config as JSON, see `curvhop search`); `None` when the
+    /// context is not one (a search started by a program without a config).
+    pub fn from_context(context: &serde_json::Value) -> Option<Self> {
+        serde_json::from_value(context.clone()).ok()
+    }
+
+    /// The basin-hopping settings of `[search]` and `seed`, with the defaults
+    /// that depend on `[moves]` resolved: the dissociation check is on for
+    /// curvilinear moves, and a checked search stays on intact molecules.
+    pub fn basin_settings(&self) -> BasinSettings {
+        let s = &self.search;
+        let dissociation_check = s
+            .dissociation_check
+            .unwrap_or(self.moves.coords != MoveCoordinates::Cartesian);
+        BasinSettings {
+            steps: s.steps,
+            kt: s.kt(),
+            acceptance: s.acceptance,
+            walkers: s.walkers,
+            dissociation_check,
+            accept_dissociated: s.accept_dissociated.unwrap_or(!dissociation_check),
+            new_contacts: s.new_contacts,
+            seed: self.seed,
+        }
+    }
+
+    /// The molecules of `reference`: `[search] molecules`, else the bonded
+    /// fragments of molecular elements.
+    pub fn molecules(&self, reference: &Structure) -> Result<Molecules, ClassifyError> {
+        let s = &self.search;
+        match &s.molecules {
+            Some(selections) => Molecules::from_selections(reference, selections, s.bond_tolerance),
+            None => Molecules::detect(reference, s.bond_tolerance),
+        }
+    }
+
+    /// One trial move of `[moves]` per walker, checked against `reference`.
+    pub fn movers(&self, reference: &Structure) -> Result<Vec<Box<dyn TrialMove>>, MoveError> {
+        (0..self.search.walkers)
+            .map(|_| build_move(&self.moves, reference))
+            .collect()
+    }
+
+    /// A new search from `structure` with `potential` and `molecules` (see
+    /// [`Config::molecules`]); `context` is stored in its checkpoints.
+    pub fn search<'p>(
+        &self,
+        potential: &'p dyn Potential,
+        structure: Structure,
+        molecules: Molecules,
+        context: serde_json::Value,
+    ) -> Result<Search<'p>, SearchError> {
+        let mut search = Search::new(
+            potential,
+            structure,
+            self.relax.clone(),
+            molecules,
+            self.duplicates.clone(),
+            self.basin_settings(),
+            context,
+        )?;
+        search.set_max_worker_deaths(self.search.max_worker_deaths);
+        Ok(search)
+    }
+
+    /// The search of `checkpoint` continued with this config's settings.
+    pub fn resume<'p>(
+        &self,
+        potential: &'p dyn Potential,
+        checkpoint: Checkpoint,
+        molecules: Molecules,
+    ) -> Result<Search<'p>, SearchError> {
+        let mut search = Search::resume(
+            potential,
+            checkpoint,
+            self.relax.clone(),
+            molecules,
+            self.basin_settings(),
+        )?;
+        search.set_max_worker_deaths(self.search.max_worker_deaths);
+        Ok(search)
     }
 }
 
