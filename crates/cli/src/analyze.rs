@@ -12,10 +12,8 @@ use search::StepRecord;
 
 use crate::plot::{Frame, Svg};
 use atoms::Selection;
-use minima::classify::Molecules;
 use minima::sites::{SiteKind, SurfaceSites};
-use search::config::Config;
-use search::output::{read_checkpoint, read_steps};
+use search::report::SearchDirectory;
 
 /// Write `report.md` and plots for a search directory.
 #[derive(Debug, clap::Args)]
@@ -279,53 +277,24 @@ fn write(path: &Path, text: &str) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// Centre of mass of `atoms` in `structure`, unwrapped by minimum image around the first atom.
-fn anchor_position(structure: &atoms::Structure, atoms: &[usize]) -> [f64; 3] {
-    let Some(&first) = atoms.first() else {
-        return [0.0; 3];
-    };
-    let origin = structure.positions[first];
-    let mut total = 0.0;
-    let mut centre = [0.0; 3];
-    for &i in atoms {
-        let d = structure.displacement(first, i).unwrap_or([0.0; 3]);
-        let m = structure.element(i).mass;
-        total += m;
-        for k in 0..3 {
-            centre[k] += m * (origin[k] + d[k]);
-        }
-    }
-    centre.map(|c| c / total.max(1e-300))
-}
-
 /// Run `curvhop analyze`.
 pub fn run(args: Args) -> Result<()> {
     let dir = &args.dir;
-    let checkpoint = read_checkpoint(dir)?;
-    let records = read_steps(dir, &checkpoint)?;
-    let config: Option<Config> = serde_json::from_value(checkpoint.context.clone()).ok();
-    let bond_tolerance = config.as_ref().map_or(0.5, |c| c.search.bond_tolerance);
-    let molecules = match config.as_ref().and_then(|c| c.search.molecules.clone()) {
-        Some(selections) => {
-            Molecules::from_selections(&checkpoint.reference, &selections, bond_tolerance)?
-        }
-        None => Molecules::detect(&checkpoint.reference, bond_tolerance)?,
-    };
+    let run = SearchDirectory::read(dir)?;
+    let (checkpoint, records) = (&run.checkpoint, &run.records);
+    let molecules = run.molecules()?;
     let anchor_atoms = match &args.anchor {
         Some(text) => text.parse::<Selection>()?.indices(&checkpoint.reference)?,
         None => molecules.atoms().to_vec(),
     };
-    let summary = serde_json::to_value(search_summary(dir)?)?;
 
-    write(&dir.join("unique_minima.svg"), &unique_plot(&records))?;
-    write(&dir.join("energies.svg"), &energy_plot(&records))?;
+    write(&dir.join("unique_minima.svg"), &unique_plot(records))?;
+    write(&dir.join("energies.svg"), &energy_plot(records))?;
     let mut report = String::new();
     let _ = writeln!(report, "# Search report: {}\n", dir.display());
     let _ = writeln!(report, "| quantity | value |\n| --- | --- |");
-    if let serde_json::Value::Object(map) = &summary {
-        for (key, value) in map {
-            let _ = writeln!(report, "| `{key}` | {value} |");
-        }
+    for (key, value) in &run.summary {
+        let _ = writeln!(report, "| `{key}` | {value} |");
     }
     let _ = writeln!(
         report,
@@ -336,26 +305,11 @@ pub fn run(args: Args) -> Result<()> {
         "## Energies of the minima found (every relaxation)\n\n![energies](energies.svg)\n"
     );
 
-    let mut site_counts: BTreeMap<SiteKind, usize> = BTreeMap::new();
     let mut site_json = serde_json::Map::new();
-    if checkpoint.reference.pbc == [true, true, false] && !anchor_atoms.is_empty() {
-        let sites = SurfaceSites::detect(&checkpoint.reference, molecules.atoms())?;
-        let mut points = Vec::new();
-        for r in &records {
-            let (Some(id), Some(true)) = (r.minimum, r.intact) else {
-                continue;
-            };
-            let Some(minimum) = checkpoint.minima.get(id) else {
-                continue;
-            };
-            let p = anchor_position(&minimum.structure, &anchor_atoms);
-            let folded = sites.fold([p[0], p[1]]);
-            *site_counts.entry(sites.nearest(folded).0).or_default() += 1;
-            points.push(folded);
-        }
+    if let Some(visits) = run.site_visits(&anchor_atoms, molecules.atoms())? {
         write(
             &dir.join("sites.svg"),
-            &site_plot(&sites, &points, &site_counts),
+            &site_plot(&visits.sites, &visits.points, &visits.counts),
         )?;
         let _ = writeln!(
             report,
@@ -370,7 +324,7 @@ pub fn run(args: Args) -> Result<()> {
             SiteKind::Fcc,
             SiteKind::Hcp,
         ] {
-            let count = site_counts.get(&kind).copied().unwrap_or(0);
+            let count = visits.counts.get(&kind).copied().unwrap_or(0);
             let _ = writeln!(report, "| {} | {count} |", kind.name());
             site_json.insert(kind.name().into(), count.into());
         }
@@ -410,11 +364,4 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!("curvhop: wrote {}", dir.join("report.md").display());
     }
     Ok(())
-}
-
-fn search_summary(dir: &Path) -> Result<serde_json::Value> {
-    let path = dir.join(search::output::SUMMARY_FILE);
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
 }

@@ -9,6 +9,7 @@ pub mod config;
 pub mod moves;
 pub mod observe;
 pub mod output;
+pub mod report;
 pub mod rng;
 
 pub use basin::{
