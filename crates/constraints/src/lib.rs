@@ -14,7 +14,7 @@
 //!
 //! ```
 //! use atoms::Structure;
-//! use curvhop_constraints::{ConstrainedSystem, CoordinateKind};
+//! use curvhop_constraints::{ConstrainedSystem, Constraint, CoordinateKind};
 //! use dic::DicOptions;
 //!
 //! // Water has 3 DICs; with both O–H stretches held, only the bend is left.
@@ -26,7 +26,7 @@
 //!     &water,
 //!     CoordinateKind::Dic,
 //!     &[],
-//!     &["stretches".to_string()],
+//!     &[Constraint::parse("stretches")?],
 //!     &DicOptions::default(),
 //! )?;
 //! assert_eq!(system.summary().unconstrained_dic_count, 3);
