@@ -159,7 +159,7 @@ fn benzene_on_silver() -> Result<Structure> {
             for &a in &slab {
                 let p = ch4.positions[a];
                 positions.push(std::array::from_fn(|x| {
-                    p[x] + f64::from(i) * cell.vectors[0][x] + f64::from(j) * cell.vectors[1][x]
+                    p[x] + f64::from(i) * cell.vectors()[0][x] + f64::from(j) * cell.vectors()[1][x]
                 }));
                 numbers.push(ch4.numbers[a]);
                 fixed.push(ch4.fixed[a]);
@@ -213,7 +213,7 @@ fn benzene_on_silver() -> Result<Structure> {
         let kp = k[0] * p[0] + k[1] * p[1] + k[2] * p[2];
         std::array::from_fn(|x| p[x] * cosine + kxp[x] * sine + k[x] * kp * (1.0 - cosine))
     };
-    let middle: [f64; 3] = std::array::from_fn(|x| cell.vectors[0][x] + cell.vectors[1][x]);
+    let middle: [f64; 3] = std::array::from_fn(|x| cell.vectors()[0][x] + cell.vectors()[1][x]);
     for a in 0..benzene.len() {
         let p: [f64; 3] = std::array::from_fn(|x| benzene.positions[a][x] - centre[x]);
         let q = rotate(p);
@@ -223,9 +223,9 @@ fn benzene_on_silver() -> Result<Structure> {
         tags.push(0);
     }
     let big = atoms::Cell::new([
-        cell.vectors[0].map(|x| 2.0 * x),
-        cell.vectors[1].map(|x| 2.0 * x),
-        cell.vectors[2],
+        cell.vectors()[0].map(|x| 2.0 * x),
+        cell.vectors()[1].map(|x| 2.0 * x),
+        cell.vectors()[2],
     ]);
     let mut s = Structure::new(numbers, positions).with_cell(big, ch4.pbc);
     s.fixed = fixed;

@@ -1,10 +1,17 @@
-//! Simulation cells: lattice vectors, fractional coordinates and the minimum
-//! image convention for any triclinic cell.
+//! Simulation cells: lattice vectors, fractional coordinates and the exact
+//! minimum image for any triclinic cell.
+//!
+//! A [`Cell`] is three lattice vectors. Its completed vectors (zero vectors
+//! on open axes replaced, see [`Cell::completed`]), their inverse and plane
+//! spacings are computed once when the cell is made, never per call. A
+//! [`Lattice`] is a cell together with the axes that are periodic, checked
+//! once, so that hot loops (bond vectors, neighbour lists, structure
+//! comparison) map displacements without re-checking or re-inverting.
 
 use serde::{Deserialize, Serialize};
 
 /// A cell that cannot be used as asked.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum CellError {
     /// The three lattice vectors do not span space (volume ≈ 0).
     #[error("the cell is singular (volume {volume:.3e} Å³): its lattice vectors do not span space")]
@@ -27,10 +34,63 @@ pub enum CellError {
 }
 
 /// Three lattice vectors in Å, one per row (ASE's convention: `cell[0]` is a).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// Serialized as `{"vectors": [[ax, ay, az], …]}`; two cells are equal when
+/// their vectors are. The derived quantities are cached at construction, so
+/// the vectors can only be read ([`Cell::vectors`]); make a new cell to change them.
+#[derive(Clone, Copy, Serialize, Deserialize)]
+#[serde(from = "Vectors", into = "Vectors")]
 pub struct Cell {
-    /// Lattice vectors a, b, c in Å, one per row.
-    pub vectors: [[f64; 3]; 3],
+    vectors: [[f64; 3]; 3],
+    /// Which vectors have zero length (shorter than 1e-12 Å).
+    zero: [bool; 3],
+    /// The completed frame, or why there is none.
+    frame: Result<Frame, CellError>,
+}
+
+/// The serialized form of a [`Cell`].
+#[derive(Serialize, Deserialize)]
+struct Vectors {
+    vectors: [[f64; 3]; 3],
+}
+
+impl From<Vectors> for Cell {
+    fn from(v: Vectors) -> Self {
+        Cell::new(v.vectors)
+    }
+}
+
+impl From<Cell> for Vectors {
+    fn from(cell: Cell) -> Self {
+        Vectors {
+            vectors: cell.vectors,
+        }
+    }
+}
+
+impl PartialEq for Cell {
+    fn eq(&self, other: &Self) -> bool {
+        self.vectors == other.vectors
+    }
+}
+
+impl std::fmt::Debug for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Cell")
+            .field("vectors", &self.vectors)
+            .finish()
+    }
+}
+
+/// A cell's completed vectors with what every periodic computation needs.
+#[derive(Clone, Copy, Debug)]
+struct Frame {
+    /// Lattice vectors (rows, Å) with zero vectors replaced by unit normals.
+    vectors: [[f64; 3]; 3],
+    /// The reciprocal vectors without 2π, as columns: `fractional = r · inverse`.
+    inverse: [[f64; 3]; 3],
+    /// Lattice-plane spacings of the completed vectors (Å).
+    spacings: [f64; 3],
 }
 
 /// Dot product of two 3-vectors.
@@ -52,10 +112,109 @@ pub fn norm(a: [f64; 3]) -> f64 {
     dot(a, a).sqrt()
 }
 
+/// Signed volume a · (b × c) of three rows (Å³).
+fn volume_of(vectors: &[[f64; 3]; 3]) -> f64 {
+    let [a, b, c] = *vectors;
+    dot(a, cross(b, c))
+}
+
+/// The inverse of three lattice rows (reciprocal vectors as columns), or
+/// why they do not span space.
+fn inverse_of(vectors: &[[f64; 3]; 3]) -> Result<[[f64; 3]; 3], CellError> {
+    let [a, b, c] = *vectors;
+    let volume = volume_of(vectors);
+    let scale = vectors.map(norm).iter().product::<f64>();
+    if volume.abs() <= 1e-12 * scale.max(1e-300) || volume == 0.0 || !volume.is_finite() {
+        return Err(CellError::Singular { volume });
+    }
+    // Columns of the inverse are the reciprocal vectors b×c/V, c×a/V, a×b/V.
+    let columns = [cross(b, c), cross(c, a), cross(a, b)].map(|v| v.map(|x| x / volume));
+    let mut inverse = [[0.0; 3]; 3];
+    for (column, vector) in columns.iter().enumerate() {
+        for row in 0..3 {
+            inverse[row][column] = vector[row];
+        }
+    }
+    Ok(inverse)
+}
+
+/// Lattice-plane spacings of three rows (Å): along axis k, the volume over
+/// the area spanned by the other two vectors.
+fn spacings_of(vectors: &[[f64; 3]; 3]) -> [f64; 3] {
+    let [a, b, c] = *vectors;
+    let volume = volume_of(vectors).abs();
+    [
+        volume / norm(cross(b, c)),
+        volume / norm(cross(c, a)),
+        volume / norm(cross(a, b)),
+    ]
+}
+
+/// `vectors` with every zero-length row replaced so that the three span
+/// space (see [`Cell::completed`]).
+fn complete(vectors: [[f64; 3]; 3]) -> Result<[[f64; 3]; 3], CellError> {
+    let mut vectors = vectors;
+    let lengths = vectors.map(norm);
+    let zero: Vec<usize> = (0..3).filter(|&k| lengths[k] < 1e-12).collect();
+    match zero.len() {
+        0 => {}
+        1 => {
+            let k = zero[0];
+            let normal = cross(vectors[(k + 1) % 3], vectors[(k + 2) % 3]);
+            let length = norm(normal);
+            if length < 1e-12 {
+                return Err(CellError::Singular { volume: 0.0 });
+            }
+            vectors[k] = normal.map(|x| x / length);
+        }
+        _ => {
+            // Fill the missing directions with the Cartesian axes most
+            // orthogonal to what is present, then orthonormalize.
+            for &k in &zero {
+                let present: Vec<[f64; 3]> = (0..3)
+                    .filter(|&m| m != k && norm(vectors[m]) > 1e-12)
+                    .map(|m| vectors[m])
+                    .collect();
+                let mut best = [0.0; 3];
+                let mut best_length = -1.0;
+                for e in 0..3 {
+                    let mut v = [0.0; 3];
+                    v[e] = 1.0;
+                    for p in &present {
+                        let s = dot(v, *p) / dot(*p, *p);
+                        for x in 0..3 {
+                            v[x] -= s * p[x];
+                        }
+                    }
+                    let length = norm(v);
+                    if length > best_length {
+                        best_length = length;
+                        best = v.map(|x| x / length);
+                    }
+                }
+                vectors[k] = best;
+            }
+        }
+    }
+    Ok(vectors)
+}
+
 impl Cell {
     /// A cell from its three lattice vectors (rows, Å).
     pub fn new(vectors: [[f64; 3]; 3]) -> Self {
-        Self { vectors }
+        let frame = complete(vectors).and_then(|completed| {
+            Ok(Frame {
+                vectors: completed,
+                inverse: inverse_of(&completed)?,
+                spacings: spacings_of(&completed),
+            })
+        });
+        let zero = vectors.map(|v| norm(v) < 1e-12);
+        Self {
+            vectors,
+            zero,
+            frame,
+        }
     }
 
     /// An orthorhombic cell with edge lengths `a`, `b`, `c` in Å.
@@ -63,10 +222,14 @@ impl Cell {
         Self::new([[a, 0.0, 0.0], [0.0, b, 0.0], [0.0, 0.0, c]])
     }
 
+    /// The lattice vectors a, b, c (rows, Å) as given.
+    pub fn vectors(&self) -> &[[f64; 3]; 3] {
+        &self.vectors
+    }
+
     /// Signed volume a · (b × c) in Å³.
     pub fn volume(&self) -> f64 {
-        let [a, b, c] = self.vectors;
-        dot(a, cross(b, c))
+        volume_of(&self.vectors)
     }
 
     /// Lengths of a, b and c in Å.
@@ -77,98 +240,45 @@ impl Cell {
     /// Distances between neighbouring lattice planes (Å): along axis k, the
     /// volume divided by the area spanned by the other two vectors.
     pub fn plane_spacings(&self) -> [f64; 3] {
-        let [a, b, c] = self.vectors;
-        let volume = self.volume().abs();
-        [
-            volume / norm(cross(b, c)),
-            volume / norm(cross(c, a)),
-            volume / norm(cross(a, b)),
-        ]
+        spacings_of(&self.vectors)
     }
 
-    /// The reciprocal vectors without 2π, as columns: `fractional = r · inverse`.
+    /// The reciprocal vectors without 2π, as columns: `fractional = r · inverse`
+    /// (computed when the cell was made).
     pub fn inverse(&self) -> Result<[[f64; 3]; 3], CellError> {
-        let [a, b, c] = self.vectors;
-        let volume = self.volume();
-        let scale = self.lengths().iter().product::<f64>();
-        if volume.abs() <= 1e-12 * scale.max(1e-300) || volume == 0.0 {
-            return Err(CellError::Singular { volume });
+        match &self.frame {
+            // A complete cell is its own completion.
+            Ok(frame) if frame.vectors == self.vectors => Ok(frame.inverse),
+            Ok(_) => Err(CellError::Singular {
+                volume: self.volume(),
+            }),
+            Err(_) => inverse_of(&self.vectors),
         }
-        // Columns of the inverse are the reciprocal vectors b×c/V, c×a/V, a×b/V.
-        let columns = [cross(b, c), cross(c, a), cross(a, b)].map(|v| v.map(|x| x / volume));
-        let mut inverse = [[0.0; 3]; 3];
-        for (column, vector) in columns.iter().enumerate() {
-            for row in 0..3 {
-                inverse[row][column] = vector[row];
-            }
-        }
-        Ok(inverse)
     }
 
     /// Cartesian position (Å) of fractional coordinates `fractional`.
     pub fn to_cartesian(&self, fractional: [f64; 3]) -> [f64; 3] {
-        let mut r = [0.0; 3];
-        for (k, f) in fractional.iter().enumerate() {
-            for (axis, x) in r.iter_mut().enumerate() {
-                *x += f * self.vectors[k][axis];
-            }
-        }
-        r
+        cartesian(&self.vectors, fractional)
     }
 
     /// This cell with every zero-length vector on a non-periodic axis replaced
     /// by a unit vector normal to the others, so that fractional coordinates
     /// exist for slabs and wires written with a zero third vector.
     pub fn completed(&self, pbc: [bool; 3]) -> Result<Cell, CellError> {
-        let mut vectors = self.vectors;
-        let lengths = self.lengths();
-        let zero: Vec<usize> = (0..3).filter(|&k| lengths[k] < 1e-12).collect();
-        if let Some(&axis) = zero.iter().find(|&&k| pbc[k]) {
+        let frame = self.frame(pbc)?;
+        Ok(Cell {
+            vectors: frame.vectors,
+            zero: [false; 3],
+            frame: Ok(*frame),
+        })
+    }
+
+    /// The completed frame, after checking that no periodic axis has a zero vector.
+    fn frame(&self, pbc: [bool; 3]) -> Result<&Frame, CellError> {
+        if let Some(axis) = (0..3).find(|&k| pbc[k] && self.zero[k]) {
             return Err(CellError::ZeroPeriodicVector { axis });
         }
-        match zero.len() {
-            0 => {}
-            1 => {
-                let k = zero[0];
-                let normal = cross(vectors[(k + 1) % 3], vectors[(k + 2) % 3]);
-                let length = norm(normal);
-                if length < 1e-12 {
-                    return Err(CellError::Singular { volume: 0.0 });
-                }
-                vectors[k] = normal.map(|x| x / length);
-            }
-            _ => {
-                // Fill the missing directions with the Cartesian axes most
-                // orthogonal to what is present, then orthonormalize.
-                for &k in &zero {
-                    let present: Vec<[f64; 3]> = (0..3)
-                        .filter(|&m| m != k && norm(vectors[m]) > 1e-12)
-                        .map(|m| vectors[m])
-                        .collect();
-                    let mut best = [0.0; 3];
-                    let mut best_length = -1.0;
-                    for e in 0..3 {
-                        let mut v = [0.0; 3];
-                        v[e] = 1.0;
-                        for p in &present {
-                            let s = dot(v, *p) / dot(*p, *p);
-                            for x in 0..3 {
-                                v[x] -= s * p[x];
-                            }
-                        }
-                        let length = norm(v);
-                        if length > best_length {
-                            best_length = length;
-                            best = v.map(|x| x / length);
-                        }
-                    }
-                    vectors[k] = best;
-                }
-            }
-        }
-        let cell = Cell::new(vectors);
-        cell.inverse()?;
-        Ok(cell)
+        self.frame.as_ref().map_err(|error| *error)
     }
 
     /// Fractional coordinates of Cartesian `r` (Å), given the inverse from [`Cell::inverse`].
@@ -180,12 +290,23 @@ impl Cell {
         f
     }
 
+    /// This cell with the periodicity `pbc`, checked once: see [`Lattice`].
+    pub fn lattice(&self, pbc: [bool; 3]) -> Result<Lattice, CellError> {
+        let frame = *self.frame(pbc)?;
+        let half_spacing = (0..3)
+            .filter(|&k| pbc[k])
+            .map(|k| 0.5 * frame.spacings[k])
+            .fold(f64::INFINITY, f64::min);
+        Ok(Lattice {
+            frame,
+            pbc,
+            half_spacing,
+        })
+    }
+
     /// The shortest image of displacement `d` (Å) over the periodic axes, and
-    /// the integer lattice shift that was added to reach it.
-    ///
-    /// Wrapping fractional components into [−½, ½) alone is not enough for
-    /// skewed cells; the remaining search covers every shift that could be
-    /// shorter, bounded by |d| over the lattice-plane spacing on each axis.
+    /// the integer lattice shift that was added to reach it: exact for any
+    /// cell, see [`Lattice::minimum_image`].
     pub fn minimum_image(
         &self,
         d: [f64; 3],
@@ -194,50 +315,175 @@ impl Cell {
         if !pbc.iter().any(|&p| p) {
             return Ok((d, [0; 3]));
         }
-        let cell = self.completed(pbc)?;
-        let inverse = cell.inverse()?;
-        let fractional = Cell::to_fractional_with(&inverse, d);
-        let mut base_shift = [0i32; 3];
-        let mut wrapped = fractional;
-        for k in 0..3 {
-            if pbc[k] {
-                let n = (-fractional[k]).round();
-                wrapped[k] += n;
-                base_shift[k] = n as i32;
+        Ok(self.lattice(pbc)?.minimum_image(d))
+    }
+}
+
+/// Σ_k f_k · vectors[k] (Å).
+fn cartesian(vectors: &[[f64; 3]; 3], fractional: [f64; 3]) -> [f64; 3] {
+    let mut r = [0.0; 3];
+    for (k, f) in fractional.iter().enumerate() {
+        for (axis, x) in r.iter_mut().enumerate() {
+            *x += f * vectors[k][axis];
+        }
+    }
+    r
+}
+
+/// A cell and the axes along which it repeats, checked once ([`Cell::lattice`]):
+/// the translations r ↦ r + Σ n_k a_k with integer n_k on the periodic axes.
+///
+/// Its vectors are the completed ones ([`Cell::completed`]), so fractional
+/// coordinates exist on open axes too; shifts are only ever made along the
+/// periodic ones.
+#[derive(Clone, Copy, Debug)]
+pub struct Lattice {
+    frame: Frame,
+    pbc: [bool; 3],
+    /// ½ · the smallest plane spacing over the periodic axes, Å.
+    half_spacing: f64,
+}
+
+impl Lattice {
+    /// The completed lattice vectors (rows, Å).
+    pub fn vectors(&self) -> &[[f64; 3]; 3] {
+        &self.frame.vectors
+    }
+
+    /// The lattice vectors (rows, Å) of the periodic axes.
+    pub fn periodic_vectors(&self) -> Vec<[f64; 3]> {
+        (0..3)
+            .filter(|&k| self.pbc[k])
+            .map(|k| self.frame.vectors[k])
+            .collect()
+    }
+
+    /// Periodicity along a, b, c.
+    pub fn pbc(&self) -> [bool; 3] {
+        self.pbc
+    }
+
+    /// The reciprocal vectors without 2π, as columns: `fractional = r · inverse`.
+    pub fn inverse(&self) -> &[[f64; 3]; 3] {
+        &self.frame.inverse
+    }
+
+    /// Lattice-plane spacings (Å) of the completed vectors.
+    pub fn plane_spacings(&self) -> [f64; 3] {
+        self.frame.spacings
+    }
+
+    /// Half the smallest lattice-plane spacing over the periodic axes (Å):
+    /// a displacement shorter than this is its own minimum image.
+    pub fn half_spacing(&self) -> f64 {
+        self.half_spacing
+    }
+
+    /// Fractional coordinates of Cartesian `r` (Å).
+    pub fn fractional(&self, r: [f64; 3]) -> [f64; 3] {
+        Cell::to_fractional_with(&self.frame.inverse, r)
+    }
+
+    /// Cartesian position (Å) of fractional coordinates `f`.
+    pub fn cartesian(&self, f: [f64; 3]) -> [f64; 3] {
+        cartesian(&self.frame.vectors, f)
+    }
+
+    /// d + Σ n_k a_k (Å) for the integer shift `n`.
+    pub fn shifted(&self, d: [f64; 3], n: [i32; 3]) -> [f64; 3] {
+        let mut v = d;
+        for (k, vector) in self.frame.vectors.iter().enumerate() {
+            if n[k] != 0 {
+                let s = f64::from(n[k]);
+                for x in 0..3 {
+                    v[x] += s * vector[x];
+                }
             }
         }
-        let start = cell.to_cartesian(wrapped);
-        let start_length = norm(start);
-        let spacings = cell.plane_spacings();
+        v
+    }
+
+    /// The shortest image d + Σ n_k a_k of displacement `d` (Å) over integer
+    /// shifts n on the periodic axes, and that shift n.
+    ///
+    /// Exact for every cell, however skewed: the fractional components are
+    /// first rounded to the nearest integer, giving an image s with
+    /// |f_k(s)| ≤ ½; an image v = s + m·a shorter than s has
+    /// |f_k(v)| · h_k ≤ |v| ≤ |s| on each axis (h_k the plane spacing), so
+    /// |m_k| ≤ |s| / h_k + ½, and exactly those shifts are searched. When
+    /// |s| < ½ min h_k (the common case) the bound is zero and nothing is
+    /// searched. Ties within 1e-12 of the squared length keep the rounded image.
+    pub fn minimum_image(&self, d: [f64; 3]) -> ([f64; 3], [i32; 3]) {
+        let f = self.fractional(d);
+        let mut base = [0i32; 3];
+        for k in 0..3 {
+            if self.pbc[k] {
+                base[k] = -(f[k].round() as i32);
+            }
+        }
+        let start = self.shifted(d, base);
+        let start2 = dot(start, start);
+        if start2 < self.half_spacing * self.half_spacing {
+            return (start, base);
+        }
+        let length = start2.sqrt();
         let reach: [i32; 3] = std::array::from_fn(|k| {
-            if pbc[k] {
-                (start_length / spacings[k] + 0.5).floor() as i32
+            if self.pbc[k] {
+                (length / self.frame.spacings[k] + 0.5).floor() as i32
             } else {
                 0
             }
         });
-        let mut best = (dot(start, start), start, [0i32; 3]);
+        let mut best = (start2, start, [0i32; 3]);
         for na in -reach[0]..=reach[0] {
             for nb in -reach[1]..=reach[1] {
                 for nc in -reach[2]..=reach[2] {
                     if na == 0 && nb == 0 && nc == 0 {
                         continue;
                     }
-                    let shift = cell.to_cartesian([f64::from(na), f64::from(nb), f64::from(nc)]);
-                    let candidate = [
-                        start[0] + shift[0],
-                        start[1] + shift[1],
-                        start[2] + shift[2],
-                    ];
+                    let candidate = self.shifted(start, [na, nb, nc]);
                     let length2 = dot(candidate, candidate);
-                    if length2 < best.0 - 1e-12 {
+                    if length2 < best.0 - 1e-12 * start2 {
                         best = (length2, candidate, [na, nb, nc]);
                     }
                 }
             }
         }
-        let total = std::array::from_fn(|k| base_shift[k] + best.2[k]);
-        Ok((best.1, total))
+        let total = std::array::from_fn(|k| base[k] + best.2[k]);
+        (best.1, total)
+    }
+
+    /// Call `visit(v, n)` with v = d + Σ n_k a_k for every lattice shift n
+    /// that could bring d within `cutoff` (Å): |f_k(d) + n_k| ≤ cutoff / h_k
+    /// on each periodic axis. Every image shorter than `cutoff` is visited;
+    /// some longer ones may be.
+    pub fn for_each_image(
+        &self,
+        d: [f64; 3],
+        cutoff: f64,
+        mut visit: impl FnMut([f64; 3], [i32; 3]),
+    ) {
+        let f = self.fractional(d);
+        let range = |k: usize| -> (i32, i32) {
+            if self.pbc[k] {
+                let reach = cutoff / self.frame.spacings[k];
+                (
+                    (-f[k] - reach).ceil() as i32,
+                    (-f[k] + reach).floor() as i32,
+                )
+            } else {
+                (0, 0)
+            }
+        };
+        let (r0, r1, r2) = (range(0), range(1), range(2));
+        for n0 in r0.0..=r0.1 {
+            for n1 in r1.0..=r1.1 {
+                for n2 in r2.0..=r2.1 {
+                    let n = [n0, n1, n2];
+                    visit(self.shifted(d, n), n);
+                }
+            }
+        }
     }
 }
 
@@ -251,7 +497,7 @@ mod tests {
         let cell = Cell::new([[3.0, 0.0, 0.0], [1.5, 2.6, 0.0], [0.3, 0.2, 7.0]]);
         let inverse = cell.inverse()?;
         for k in 0..3 {
-            let f = Cell::to_fractional_with(&inverse, cell.vectors[k]);
+            let f = Cell::to_fractional_with(&inverse, cell.vectors()[k]);
             for m in 0..3 {
                 assert_relative_eq!(f[m], if m == k { 1.0 } else { 0.0 }, epsilon = 1e-12);
             }

@@ -1135,10 +1135,10 @@ fn write_frame(text: &mut String, s: &Structure) {
 
     let mut comment: Vec<String> = Vec::new();
     if let Some(cell) = &s.cell
-        && cell.vectors.iter().flatten().any(|&x| x != 0.0)
+        && cell.vectors().iter().flatten().any(|&x| x != 0.0)
     {
         let numbers: Vec<String> = cell
-            .vectors
+            .vectors()
             .iter()
             .flatten()
             .map(|&x| python_repr(x))
@@ -1518,7 +1518,7 @@ mod tests {
         assert_eq!(s.tags, vec![1, 0]);
         assert_eq!(s.pbc, [true, true, false]);
         assert_eq!(
-            s.cell.map(|c| c.vectors),
+            s.cell.map(|c| *c.vectors()),
             Some([[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [1.5, 0.0, 12.0]])
         );
         assert_eq!(s.energy(), Some(-3.25));

@@ -13,7 +13,7 @@ pub mod neighbours;
 pub mod selection;
 pub mod structure;
 
-pub use cell::{Cell, CellError};
+pub use cell::{Cell, CellError, Lattice};
 pub use elements::{ELEMENTS, Element};
 pub use io::ReadError;
 pub use neighbours::{Pair, neighbour_pairs};

@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::cell::{Cell, CellError};
+use crate::cell::{Cell, CellError, Lattice};
 use crate::elements::{self, Element};
 
 /// A structure whose fields do not fit together.
@@ -382,22 +382,28 @@ impl Structure {
 
     /// Move every atom into the cell along the periodic axes (fractional coordinates in [0, 1)).
     pub fn wrap(&mut self) -> Result<(), CellError> {
-        let Some(cell) = self.cell else { return Ok(()) };
-        if !self.is_periodic() {
+        let Some(lattice) = self.lattice()? else {
             return Ok(());
-        }
-        let cell = cell.completed(self.pbc)?;
-        let inverse = cell.inverse()?;
+        };
         for p in &mut self.positions {
-            let mut f = Cell::to_fractional_with(&inverse, *p);
+            let mut f = lattice.fractional(*p);
             for k in 0..3 {
                 if self.pbc[k] {
                     f[k] -= f[k].floor();
                 }
             }
-            *p = cell.to_cartesian(f);
+            *p = lattice.cartesian(f);
         }
         Ok(())
+    }
+
+    /// The lattice of this structure's cell and periodicity, `None` when no
+    /// axis is periodic or there is no cell.
+    pub fn lattice(&self) -> Result<Option<Lattice>, CellError> {
+        match (&self.cell, self.is_periodic()) {
+            (Some(cell), true) => Ok(Some(cell.lattice(self.pbc)?)),
+            _ => Ok(None),
+        }
     }
 }
 

@@ -93,6 +93,55 @@ proptest! {
     }
 
     #[test]
+    fn minimum_image_matches_a_wide_brute_force_in_very_skewed_cells(
+        shear in prop::array::uniform3(-6.0..6.0f64),
+        diagonal in prop::array::uniform3(0.8..3.0f64),
+        pbc in prop::array::uniform3(any::<bool>()),
+        zero_open_vector in any::<bool>(),
+        fraction in prop::array::uniform3(-4.0..4.0f64),
+    ) {
+        // Shears up to six times the edge: rounding fractional coordinates
+        // and looking at the 26 neighbouring shifts is not enough here.
+        let mut vectors = [
+            [diagonal[0], 0.0, 0.0],
+            [shear[0] * diagonal[0], diagonal[1], 0.0],
+            [shear[1] * diagonal[0], shear[2] * diagonal[1], diagonal[2]],
+        ];
+        if zero_open_vector && !pbc[2] {
+            vectors[2] = [0.0; 3];
+        }
+        let cell = Cell::new(vectors);
+        let lattice = cell.lattice(pbc).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let d = lattice.cartesian(fraction);
+        let (image, shift) = lattice.minimum_image(d);
+        let rebuilt = lattice.shifted(d, shift);
+        for k in 0..3 {
+            prop_assert!((rebuilt[k] - image[k]).abs() < 1e-9);
+            if !pbc[k] {
+                prop_assert_eq!(shift[k], 0);
+            }
+        }
+        // Every shift that could give an image no longer than d, and at
+        // least ±6 on each periodic axis.
+        let bound = shift_bound(&cell, pbc, d, norm(d));
+        let range = |k: usize| if pbc[k] { -bound[k].max(6)..=bound[k].max(6) } else { 0..=0 };
+        let mut best = f64::INFINITY;
+        for na in range(0) {
+            for nb in range(1) {
+                for nc in range(2) {
+                    let v = lattice.shifted(d, [na, nb, nc]);
+                    best = best.min(dot(v, v));
+                }
+            }
+        }
+        prop_assert!((dot(image, image) - best).abs() <= 1e-9 * (1.0 + best), "{} vs brute force {}", dot(image, image), best);
+        // The same through the cell, as structures call it.
+        let (again, again_shift) = cell.minimum_image(d, pbc).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        prop_assert_eq!(again, image);
+        prop_assert_eq!(again_shift, shift);
+    }
+
+    #[test]
     fn neighbour_pairs_match_brute_force(
         cell in cell(0.2),
         pbc in prop::array::uniform3(any::<bool>()),
@@ -103,7 +152,9 @@ proptest! {
         // Slabs and wires are often written with a zero vector on the open axis.
         let mut cell = cell;
         if zero_open_vector && !pbc[2] {
-            cell.vectors[2] = [0.0; 3];
+            let mut vectors = *cell.vectors();
+            vectors[2] = [0.0; 3];
+            cell = Cell::new(vectors);
         }
         let completed = cell.completed(pbc).map_err(|e| TestCaseError::fail(e.to_string()))?;
         // Atoms inside and outside the cell, so wrapping is exercised too.

@@ -47,7 +47,7 @@ fn ch4_on_ag111_matches_ase() -> Result<(), ReadError> {
     assert_eq!(s.len(), 21);
     assert_eq!(s.formula(), "CH4Ag16");
     assert_eq!(s.pbc, [true, true, false]);
-    assert_eq!(s.cell.map(|c| c.vectors), Some(AG_CELL));
+    assert_eq!(s.cell.map(|c| *c.vectors()), Some(AG_CELL));
     assert_eq!(fixed_indices(&s), (0..8).collect::<Vec<_>>());
     assert_eq!(tag_counts(&s), vec![5, 4, 4, 4, 4]);
     assert_eq!(&s.numbers[..2], &[47, 47]);
@@ -66,7 +66,7 @@ fn beta_acid_on_au111_matches_ase() -> Result<(), ReadError> {
     assert_eq!(s.len(), 189);
     assert_eq!(s.formula(), "C15H22Au150O2");
     assert_eq!(s.pbc, [true, true, false]);
-    assert_eq!(s.cell.map(|c| c.vectors), Some(AU_CELL));
+    assert_eq!(s.cell.map(|c| *c.vectors()), Some(AU_CELL));
     assert_eq!(fixed_indices(&s), (0..150).collect::<Vec<_>>());
     assert_eq!(tag_counts(&s), vec![39, 25, 25, 25, 25, 25, 25]);
     assert_eq!(s.positions[0], [1.44249783, 0.83282651, 12.0]);
@@ -113,7 +113,7 @@ fn rattled_slabs_have_no_constraints_but_keep_tags() -> Result<(), ReadError> {
         let s = &frames[0];
         assert_eq!(s.len(), count, "{name}");
         assert_eq!(s.pbc, [true, true, false], "{name}");
-        assert_eq!(s.cell.map(|c| c.vectors), Some(cell), "{name}");
+        assert_eq!(s.cell.map(|c| *c.vectors()), Some(cell), "{name}");
         assert!(fixed_indices(s).is_empty(), "{name}");
         assert_eq!(tag_counts(s), tags, "{name}");
         assert_eq!(s.positions[count - 1], last, "{name}");

@@ -442,7 +442,7 @@ fn expectation(frames: &[Structure]) -> serde_json::Value {
                 json!({
                     "numbers": s.numbers,
                     "positions": s.positions.iter().flatten().map(|&x| atoms_repr(x)).collect::<Vec<_>>(),
-                    "cell": s.cell.map(|c| c.vectors.iter().flatten().map(|&x| atoms_repr(x)).collect::<Vec<_>>()),
+                    "cell": s.cell.map(|c| c.vectors().iter().flatten().map(|&x| atoms_repr(x)).collect::<Vec<_>>()),
                     "pbc": s.pbc,
                     "fixed": (0..s.len()).filter(|&i| s.fixed[i]).collect::<Vec<_>>(),
                     "tags": s.tags,

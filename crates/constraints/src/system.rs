@@ -392,7 +392,7 @@ fn make_primitive(
         if let (Some(cell), true) = (s.cell, s.is_periodic()) {
             let pf = s.positions[from.atom];
             let pa = s.positions[atom];
-            let lattice = cell.vectors;
+            let lattice = cell.vectors();
             let from_position: [f64; 3] = std::array::from_fn(|k| {
                 pf[k]
                     + (0..3)

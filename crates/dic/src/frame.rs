@@ -25,7 +25,7 @@ pub fn whole_offsets(
     let (Some(cell), true) = (structure.cell, structure.is_periodic()) else {
         return Ok(offsets);
     };
-    let lattice = cell.vectors;
+    let lattice = cell.vectors();
     let shift_vector = |s: [i32; 3]| -> [f64; 3] {
         std::array::from_fn(|k| {
             f64::from(s[0]) * lattice[0][k]

@@ -421,7 +421,7 @@ fn subsystem_across_the_cell_boundary_is_made_whole() -> Result<(), DicError> {
     let mut split = s.clone();
     let carbon = molecule[0];
     for k in 0..3 {
-        split.positions[carbon][k] += cell.vectors[0][k];
+        split.positions[carbon][k] += cell.vectors()[0][k];
     }
     let system = CoordinateSystem::cdic(
         &split,
@@ -440,7 +440,7 @@ fn subsystem_across_the_cell_boundary_is_made_whole() -> Result<(), DicError> {
     delta[yaw] = 0.5;
     let mut moved = system.back_transform(&split, &delta)?.structure;
     for k in 0..3 {
-        moved.positions[carbon][k] -= cell.vectors[0][k];
+        moved.positions[carbon][k] -= cell.vectors()[0][k];
     }
     let c0 = s.center_of_mass(&molecule);
     let c1 = moved.center_of_mass(&molecule);

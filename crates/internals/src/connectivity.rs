@@ -264,7 +264,7 @@ fn join(
     if let Some(cell) = &target.cell {
         for k in 0..3 {
             if target.pbc[k] {
-                reach += atoms::cell::norm(cell.vectors[k]);
+                reach += atoms::cell::norm(cell.vectors()[k]);
             }
         }
     }

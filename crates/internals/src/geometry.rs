@@ -70,7 +70,7 @@ impl<'a> Geometry<'a> {
     pub fn new(positions: &'a [[f64; 3]], cell: Option<&Cell>) -> Self {
         Self {
             positions,
-            lattice: cell.map_or([[0.0; 3]; 3], |c| c.vectors),
+            lattice: cell.map_or([[0.0; 3]; 3], |c| *c.vectors()),
         }
     }
 

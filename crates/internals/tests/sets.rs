@@ -275,7 +275,7 @@ fn slab_stretches_are_minimum_image_distances() -> Result<(), InternalsError> {
         let s = bundled(name);
         let set = build(&s);
         let values = set.values(&s)?;
-        let cell = s.cell.map_or([[0.0; 3]; 3], |c| c.vectors);
+        let cell = s.cell.map_or([[0.0; 3]; 3], |c| *c.vectors());
         let mut shortest: BTreeMap<Vec<usize>, f64> = BTreeMap::new();
         let mut across = 0;
         for r in set.indices_of(Kind::Stretch) {
@@ -564,7 +564,7 @@ proptest! {
         assert_same_values(&reference, &keyed(&rebuilt, &wrapped).map_err(fail)?)?;
 
         let mut translated = s.clone();
-        let cell = s.cell.map_or([[0.0; 3]; 3], |c| c.vectors);
+        let cell = s.cell.map_or([[0.0; 3]; 3], |c| *c.vectors());
         for (atom, n) in &moves {
             for k in 0..3 {
                 translated.positions[*atom][k] += (0..3).map(|m| f64::from(n[m]) * cell[m][k]).sum::<f64>();

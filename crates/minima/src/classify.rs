@@ -359,7 +359,7 @@ mod tests {
         assert!(c.intact, "{c:?}");
         // A hydrogen moved across the periodic boundary stays bonded (minimum image).
         let mut wrapped = reference.clone();
-        let cell = reference.cell.map(|c| c.vectors).unwrap_or_default();
+        let cell = reference.cell.map(|c| *c.vectors()).unwrap_or_default();
         for k in 0..3 {
             wrapped.positions[5][k] += cell[0][k];
         }

@@ -2,100 +2,13 @@
 //! optimal superposition (Horn's quaternion method) and optimal assignment
 //! (the Hungarian algorithm).
 
-use atoms::{Cell, CellError, Structure};
-
-/// Minimum-image displacements for one structure's cell and periodicity.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Lattice {
-    vectors: [[f64; 3]; 3],
-    inverse: [[f64; 3]; 3],
-    pbc: [bool; 3],
-}
-
-impl Lattice {
-    /// The lattice of `structure` (`None` when no axis is periodic).
-    pub fn of(structure: &Structure) -> Result<Option<Self>, CellError> {
-        match (&structure.cell, structure.is_periodic()) {
-            (Some(cell), true) => {
-                let cell = cell.completed(structure.pbc)?;
-                Ok(Some(Self {
-                    vectors: cell.vectors,
-                    inverse: cell.inverse()?,
-                    pbc: structure.pbc,
-                }))
-            }
-            _ => Ok(None),
-        }
-    }
-
-    /// The lattice vectors (rows, Å) of the periodic axes.
-    pub fn periodic_vectors(&self) -> Vec<[f64; 3]> {
-        (0..3)
-            .filter(|&k| self.pbc[k])
-            .map(|k| self.vectors[k])
-            .collect()
-    }
-
-    /// Periodicity along a, b, c.
-    pub fn pbc(&self) -> [bool; 3] {
-        self.pbc
-    }
-
-    /// Fractional coordinates of Cartesian `r`.
-    pub fn fractional(&self, r: [f64; 3]) -> [f64; 3] {
-        Cell::to_fractional_with(&self.inverse, r)
-    }
-
-    /// Cartesian position of fractional coordinates `f`.
-    pub fn cartesian(&self, f: [f64; 3]) -> [f64; 3] {
-        Cell::new(self.vectors).to_cartesian(f)
-    }
-
-    /// The shortest periodic image of displacement `d` (Å): fractional
-    /// components wrapped to the nearest integer, then the neighbouring
-    /// shifts searched, which is exact for the near-reduced cells of surfaces
-    /// and crystals.
-    pub fn minimum_image(&self, d: [f64; 3]) -> [f64; 3] {
-        let mut f = self.fractional(d);
-        for k in 0..3 {
-            if self.pbc[k] {
-                f[k] -= f[k].round();
-            }
-        }
-        let base = self.cartesian(f);
-        let range = |k: usize| if self.pbc[k] { -1..=1 } else { 0..=0 };
-        let mut best = base;
-        let mut best_norm = dot(base, base);
-        for i in range(0) {
-            for j in range(1) {
-                for l in range(2) {
-                    if i == 0 && j == 0 && l == 0 {
-                        continue;
-                    }
-                    let shift = [i as f64, j as f64, l as f64];
-                    let mut v = base;
-                    for (s, vector) in shift.iter().zip(&self.vectors) {
-                        for x in 0..3 {
-                            v[x] += s * vector[x];
-                        }
-                    }
-                    let n = dot(v, v);
-                    if n < best_norm {
-                        best_norm = n;
-                        best = v;
-                    }
-                }
-            }
-        }
-        best
-    }
-}
+use atoms::Lattice;
 
 /// Displacement b − a (Å), minimum image when `lattice` is given.
 pub fn displacement(lattice: Option<&Lattice>, a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     let d = sub(b, a);
     match lattice {
-        Some(lattice) => lattice.minimum_image(d),
+        Some(lattice) => lattice.minimum_image(d).0,
         None => d,
     }
 }
@@ -313,6 +226,7 @@ pub fn assignment(cost: &[f64], n: usize) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use atoms::{Cell, Structure};
     use rand::rngs::Xoshiro256PlusPlus;
     use rand::{RngExt, SeedableRng};
 
@@ -403,13 +317,13 @@ mod tests {
             ]),
             [true, true, false],
         );
-        let Some(lattice) = Lattice::of(&s).ok().flatten() else {
+        let Some(lattice) = s.lattice().ok().flatten() else {
             panic!("the cell is periodic")
         };
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
         for _ in 0..200 {
             let d: [f64; 3] = std::array::from_fn(|_| rng.random_range(-12.0..12.0));
-            let image = lattice.minimum_image(d);
+            let (image, _) = lattice.minimum_image(d);
             let mut best = f64::INFINITY;
             for i in -4..=4 {
                 for j in -4..=4 {

@@ -11,7 +11,6 @@
 use atoms::Structure;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::Lattice;
 
 /// A high-symmetry adsorption site.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -80,10 +79,7 @@ impl SurfaceSites {
         if slab.pbc != [true, true, false] {
             return Err(SitesError::NotASlab);
         }
-        let lattice = Lattice::of(slab)
-            .ok()
-            .flatten()
-            .ok_or(SitesError::NotASlab)?;
+        let lattice = slab.lattice().ok().flatten().ok_or(SitesError::NotASlab)?;
         let substrate: Vec<usize> = (0..slab.len())
             .filter(|i| molecule_atoms.binary_search(i).is_err())
             .collect();
@@ -100,7 +96,9 @@ impl SurfaceSites {
             .iter()
             .filter(|&&j| j != first)
             .map(|&j| {
-                let d = lattice.minimum_image(crate::geometry::sub(slab.positions[j], origin));
+                let d = lattice
+                    .minimum_image(crate::geometry::sub(slab.positions[j], origin))
+                    .0;
                 [d[0], d[1]]
             })
             .collect();

@@ -76,7 +76,8 @@ use serde::{Deserialize, Serialize};
 use potentials::Potential;
 
 use crate::classify::{self, Classification, ClassifyError, Molecules};
-use crate::geometry::{self, IDENTITY, Lattice, apply, assignment, best_rotation, dot, norm, sub};
+use crate::geometry::{self, IDENTITY, apply, assignment, best_rotation, dot, norm, sub};
+use atoms::Lattice;
 use relax::{RelaxError, RelaxOptions, Relaxed};
 
 /// Default `energy_tolerance` (eV, or ε).
@@ -364,7 +365,7 @@ impl Comparer {
         sorted.dedup();
         let molecule_atoms = &sorted[..];
         let n = reference.len();
-        let lattice = Lattice::of(reference)?;
+        let lattice = reference.lattice()?;
         let in_molecule = |i: usize| molecule_atoms.binary_search(&i).is_ok();
         let substrate: Vec<usize> = (0..n).filter(|&i| !in_molecule(i)).collect();
         let (identity, compared, class, compared_bonds) = if molecule_atoms.is_empty() {
@@ -510,14 +511,17 @@ impl Comparer {
                     let p = op.apply(reference.positions[i]);
                     self.substrate.iter().any(|&k| {
                         self.numbers[k] == self.numbers[i]
-                            && norm(lattice.minimum_image(sub(reference.positions[k], p)))
+                            && norm(lattice.minimum_image(sub(reference.positions[k], p)).0)
                                 <= tolerance
                     })
                 });
                 let known = operations.iter().any(|known: &SymmetryOp| {
                     known.rotation == op.rotation
-                        && norm(lattice.minimum_image(sub(known.translation, op.translation)))
-                            < 1e-6
+                        && norm(
+                            lattice
+                                .minimum_image(sub(known.translation, op.translation))
+                                .0,
+                        ) < 1e-6
                 });
                 if maps_substrate && !known {
                     operations.push(op);
@@ -719,7 +723,9 @@ impl Comparer {
                 .filter(|&&j| self.class[j] == self.class[first])
                 .map(|&j| SymmetryOp {
                     rotation: IDENTITY,
-                    translation: lattice.minimum_image(sub(b.positions[j], a.positions[first])),
+                    translation: lattice
+                        .minimum_image(sub(b.positions[j], a.positions[first]))
+                        .0,
                 })
                 .collect::<Vec<_>>();
             &translations
@@ -1243,7 +1249,7 @@ pub(crate) mod tests {
         let shifted = move_molecule(&s, &|p| [p[0] + a2[0], p[1] + a2[1], p[2]]);
         assert!(comparer.same(&s, -1.0, &shifted, -1.0)?);
         // By a vector of the cell itself, with atoms listed in another order.
-        let cell = s.cell.map(|c| c.vectors).unwrap_or_default();
+        let cell = s.cell.map(|c| *c.vectors()).unwrap_or_default();
         let wrapped = move_molecule(&s, &|p| [p[0] - cell[1][0], p[1] - cell[1][1], p[2]]);
         let mut order: Vec<usize> = (0..s.len()).collect();
         order.swap(12, 15); // two free top-layer silver atoms

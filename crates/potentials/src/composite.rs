@@ -181,7 +181,12 @@ impl LennardJonesCoupling {
     ) -> Result<f64, PotentialError> {
         let (start, cutoff) = (self.options.switch_start, self.options.cutoff);
         let cutoff2 = cutoff * cutoff;
-        let images = CouplingImages::of(structure, cutoff)?;
+        let images = structure
+            .lattice()
+            .map_err(|error| PotentialError::Unsupported {
+                model: "lj coupling".into(),
+                reason: error.to_string(),
+            })?;
         let positions = &structure.positions;
         let mut energy = 0.0;
         for p in 0..groups.len() {
@@ -194,7 +199,7 @@ impl LennardJonesCoupling {
                         let depth = self.options.epsilon_scale * (ea * eb).sqrt();
                         let (pa, pb) = (positions[a], positions[b]);
                         let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
-                        let mut pair = |v: [f64; 3]| {
+                        let mut pair = |v: [f64; 3], _shift: [i32; 3]| {
                             let r2 = dot(v, v);
                             if r2 < cutoff2 {
                                 let (e, de_dr) =
@@ -206,74 +211,14 @@ impl LennardJonesCoupling {
                             }
                         };
                         match &images {
-                            None => pair(d),
-                            Some(images) => images.for_each_image(d, &mut pair),
+                            None => pair(d, [0; 3]),
+                            Some(lattice) => lattice.for_each_image(d, cutoff, &mut pair),
                         }
                     }
                 }
             }
         }
         Ok(energy)
-    }
-}
-
-/// Periodic images within a cutoff, enumerated per pair.
-struct CouplingImages {
-    cell: [[f64; 3]; 3],
-    inverse: [[f64; 3]; 3],
-    pbc: [bool; 3],
-    /// cutoff / lattice-plane spacing per axis.
-    reach: [f64; 3],
-}
-
-impl CouplingImages {
-    fn of(structure: &Structure, cutoff: f64) -> Result<Option<Self>, PotentialError> {
-        let (Some(cell), true) = (&structure.cell, structure.is_periodic()) else {
-            return Ok(None);
-        };
-        let unsupported = |error: atoms::CellError| PotentialError::Unsupported {
-            model: "lj coupling".into(),
-            reason: error.to_string(),
-        };
-        let cell = cell.completed(structure.pbc).map_err(unsupported)?;
-        let inverse = cell.inverse().map_err(unsupported)?;
-        let spacings = cell.plane_spacings();
-        Ok(Some(Self {
-            cell: cell.vectors,
-            inverse,
-            pbc: structure.pbc,
-            reach: std::array::from_fn(|k| cutoff / spacings[k]),
-        }))
-    }
-
-    /// Call `visit` with d + n·cell for every lattice shift n that could be
-    /// within the cutoff: |f_k + n_k| ≤ cutoff / spacing_k on each periodic axis.
-    fn for_each_image(&self, d: [f64; 3], visit: &mut impl FnMut([f64; 3])) {
-        let f = Cell::to_fractional_with(&self.inverse, d);
-        let range = |k: usize| -> (i64, i64) {
-            if self.pbc[k] {
-                (
-                    (-f[k] - self.reach[k]).ceil() as i64,
-                    (-f[k] + self.reach[k]).floor() as i64,
-                )
-            } else {
-                (0, 0)
-            }
-        };
-        let (r0, r1, r2) = (range(0), range(1), range(2));
-        for n0 in r0.0..=r0.1 {
-            for n1 in r1.0..=r1.1 {
-                for n2 in r2.0..=r2.1 {
-                    let n = [n0 as f64, n1 as f64, n2 as f64];
-                    let v: [f64; 3] = std::array::from_fn(|x| {
-                        d[x] + n[0] * self.cell[0][x]
-                            + n[1] * self.cell[1][x]
-                            + n[2] * self.cell[2][x]
-                    });
-                    visit(v);
-                }
-            }
-        }
     }
 }
 

@@ -524,7 +524,7 @@ fn write_structure(out: &mut impl Write, structure: &Structure) -> io::Result<()
     match &structure.cell {
         Some(cell) => {
             out.write_all(&[1])?;
-            for x in cell.vectors.iter().flatten() {
+            for x in cell.vectors().iter().flatten() {
                 write_f64(out, *x)?;
             }
         }

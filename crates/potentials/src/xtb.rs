@@ -679,7 +679,7 @@ fn lattice_in_bohr(structure: &Structure) -> Option<[f64; 9]> {
     }
     let cell = structure.cell.as_ref()?;
     let mut lattice = [0.0; 9];
-    for (row, vector) in cell.vectors.iter().enumerate() {
+    for (row, vector) in cell.vectors().iter().enumerate() {
         for k in 0..3 {
             lattice[3 * row + k] = vector[k] / BOHR_IN_ANGSTROM;
         }

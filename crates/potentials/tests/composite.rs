@@ -70,7 +70,7 @@ fn evaluate(p: &dyn Potential, s: &Structure) -> (f64, Vec<[f64; 3]>) {
 fn brute_force_coupling(s: &Structure, molecule: &[usize], metal: &[usize]) -> f64 {
     let options = CouplingOptions::default();
     let range = |k: usize| if s.pbc[k] { -5i32..=5 } else { 0..=0 };
-    let cell = s.cell.map_or([[0.0; 3]; 3], |c| c.vectors);
+    let cell = s.cell.map_or([[0.0; 3]; 3], |c| *c.vectors());
     let mut energy = 0.0;
     for &a in molecule {
         for &b in metal {

@@ -405,7 +405,7 @@ proptest! {
         let atom = atom % s.len();
         for k in 0..3 {
             for axis in 0..3 {
-                q.positions[atom][k] += f64::from(lattice[axis]) * cell.vectors[axis][k];
+                q.positions[atom][k] += f64::from(lattice[axis]) * cell.vectors()[axis][k];
             }
         }
         let (e0, e1) = (energy(&m, &p), energy(&m, &q));

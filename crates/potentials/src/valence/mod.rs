@@ -79,7 +79,7 @@ use self::geometry::{
 };
 use self::parameters::KCAL_PER_MOL;
 use self::parameters::{LINEARITY_END_DEGREES, LINEARITY_START_DEGREES};
-use self::topology::{Arm, Images, Topology, bond_vector};
+use self::topology::{Arm, Topology, bond_vector, lattice_of};
 use crate::{Potential, PotentialError, check_buffer};
 
 /// Options of the valence model (the `[potential]` table with `kind = "valence"`).
@@ -270,7 +270,7 @@ impl Valence {
     ) -> Result<ValenceEnergy, PotentialError> {
         check_buffer(structure, forces)?;
         self.check_structure(structure)?;
-        let images = Images::of(structure, self.name())?;
+        let images = lattice_of(structure, self.name())?;
         forces.fill([0.0; 3]);
         let positions = &structure.positions;
         let topology = &self.topology;

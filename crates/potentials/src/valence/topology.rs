@@ -4,7 +4,7 @@
 
 use std::collections::HashSet;
 
-use atoms::{Cell, Structure, neighbour_pairs};
+use atoms::{Lattice, Structure, neighbour_pairs};
 
 use super::geometry::{cos_angle, dot, sin_out_of_plane};
 use super::parameters::{
@@ -135,75 +135,32 @@ pub struct Topology {
     pub exclusions: Vec<Exclusion>,
 }
 
-/// The minimum image of bond vectors in a periodic cell, by rounding
-/// fractional coordinates: exact for vectors shorter than half the smallest
-/// lattice-plane spacing, which the topology checks for its bonds.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Images {
-    cell: [[f64; 3]; 3],
-    inverse: [[f64; 3]; 3],
-    pbc: [bool; 3],
-}
-
-impl Images {
-    /// The images of `structure`'s cell, `None` without periodic axes.
-    pub(crate) fn of(structure: &Structure, model: &str) -> Result<Option<Images>, PotentialError> {
-        let (Some(cell), true) = (&structure.cell, structure.is_periodic()) else {
-            return Ok(None);
-        };
-        let unsupported = |error: atoms::CellError| PotentialError::Unsupported {
+/// The lattice of `structure`'s cell (the minimum image of its bond
+/// vectors), `None` without periodic axes.
+pub(crate) fn lattice_of(
+    structure: &Structure,
+    model: &str,
+) -> Result<Option<Lattice>, PotentialError> {
+    structure
+        .lattice()
+        .map_err(|error| PotentialError::Unsupported {
             model: model.into(),
             reason: error.to_string(),
-        };
-        let cell = cell.completed(structure.pbc).map_err(unsupported)?;
-        let inverse = cell.inverse().map_err(unsupported)?;
-        Ok(Some(Images {
-            cell: cell.vectors,
-            inverse,
-            pbc: structure.pbc,
-        }))
-    }
-
-    /// The shortest image of `d` (Å) and the lattice shift added to reach it.
-    #[inline]
-    pub(crate) fn wrap(&self, d: [f64; 3]) -> ([f64; 3], [i32; 3]) {
-        let f = Cell::to_fractional_with(&self.inverse, d);
-        let mut shift = [0i32; 3];
-        let mut wrapped = d;
-        for k in 0..3 {
-            if self.pbc[k] {
-                let n = f[k].round();
-                shift[k] = -(n as i32);
-                for x in 0..3 {
-                    wrapped[x] -= n * self.cell[k][x];
-                }
-            }
-        }
-        (wrapped, shift)
-    }
-
-    /// Half the smallest lattice-plane spacing over the periodic axes (Å).
-    pub(crate) fn half_spacing(&self) -> f64 {
-        let spacings = Cell::new(self.cell).plane_spacings();
-        (0..3)
-            .filter(|&k| self.pbc[k])
-            .map(|k| 0.5 * spacings[k])
-            .fold(f64::INFINITY, f64::min)
-    }
+        })
 }
 
-/// r_j − r_i in Å, the minimum image when `images` is given, and its lattice shift.
+/// r_j − r_i in Å, the minimum image when `lattice` is given, and its lattice shift.
 #[inline]
 pub(crate) fn bond_vector(
     positions: &[[f64; 3]],
     i: usize,
     j: usize,
-    images: Option<&Images>,
+    lattice: Option<&Lattice>,
 ) -> ([f64; 3], [i32; 3]) {
     let (a, b) = (positions[i], positions[j]);
     let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-    match images {
-        Some(images) => images.wrap(d),
+    match lattice {
+        Some(lattice) => lattice.minimum_image(d),
         None => (d, [0; 3]),
     }
 }
@@ -244,7 +201,7 @@ impl Topology {
                 });
             }
         }
-        let images = Images::of(reference, model)?;
+        let images = lattice_of(reference, model)?;
         let radii: Vec<f64> = (0..n)
             .map(|i| reference.element(i).covalent_radius)
             .collect();

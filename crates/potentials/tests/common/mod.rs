@@ -77,7 +77,7 @@ pub fn moved(structure: &Structure, r: &[[f64; 3]; 3], t: [f64; 3]) -> Structure
         *p = [q[0] + t[0], q[1] + t[1], q[2] + t[2]];
     }
     if let Some(cell) = &mut s.cell {
-        cell.vectors = cell.vectors.map(|v| rotate(r, v));
+        *cell = atoms::Cell::new(cell.vectors().map(|v| rotate(r, v)));
     }
     s
 }

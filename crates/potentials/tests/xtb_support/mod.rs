@@ -151,7 +151,7 @@ pub fn run_program(structure: &Structure, method: Method) -> ProgramResult {
         }
         if let Some(cell) = structure.cell.filter(|_| structure.is_periodic()) {
             text += "$periodic 3\n$lattice bohr\n";
-            for vector in cell.vectors {
+            for vector in cell.vectors() {
                 text += &format!(
                     "{:.14} {:.14} {:.14}\n",
                     vector[0] / BOHR_IN_ANGSTROM,
