@@ -161,7 +161,7 @@ pub fn run() -> Result<Vec<Row>> {
         let listed = median_seconds(0.3, || {
             let _ = lj.energy_forces_by(&s, &mut forces, true);
         });
-        let mut list = potentials::neighbours::CellList::new();
+        let mut list = atoms::CellList::new();
         let build = median_seconds(0.3, || {
             let _ = list.build(&s, 2.8).map(|pairs| pairs.len());
         });

@@ -16,6 +16,6 @@ pub mod structure;
 pub use cell::{Cell, CellError, Lattice};
 pub use elements::{ELEMENTS, Element};
 pub use io::ReadError;
-pub use neighbours::{Pair, neighbour_pairs};
+pub use neighbours::{CellList, ListedPair, NeighbourError, Pair, VerletList, neighbour_pairs};
 pub use selection::{Selection, SelectionError, select};
 pub use structure::{InfoValue, PerAtom, Structure, StructureError};

@@ -2,7 +2,7 @@
 
 use std::fmt;
 
-use atoms::{CellError, StructureError};
+use atoms::{CellError, NeighbourError, StructureError};
 
 use crate::primitives::Kind;
 
@@ -83,6 +83,10 @@ pub enum InternalsError {
     /// The cell cannot be used for periodic images.
     #[error("invalid cell: {0}")]
     Cell(#[from] CellError),
+    /// The neighbour list cannot be built (more periodic images within the
+    /// bond cutoff than fit in memory).
+    #[error("neighbour list: {0}")]
+    Neighbours(NeighbourError),
     /// A structure with a different number of atoms than the coordinates were built for.
     #[error("the coordinates were built for {expected} atoms but the structure has {found}")]
     AtomCount {
@@ -145,4 +149,20 @@ pub enum InternalsError {
         /// What is degenerate.
         reason: Degeneracy,
     },
+}
+
+impl From<NeighbourError> for InternalsError {
+    /// Cell and structure problems keep their own variants.
+    fn from(error: NeighbourError) -> Self {
+        match error {
+            NeighbourError::Cell(error) => InternalsError::Cell(error),
+            NeighbourError::PeriodicWithoutCell { axis } => {
+                InternalsError::Structure(StructureError::PeriodicWithoutCell { axis })
+            }
+            NeighbourError::NonFinite { index } => {
+                InternalsError::Structure(StructureError::NonFinite { index })
+            }
+            other => InternalsError::Neighbours(other),
+        }
+    }
 }

@@ -11,7 +11,6 @@
 use atoms::Structure;
 use serde::{Deserialize, Serialize};
 
-
 /// A high-symmetry adsorption site.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -22,11 +22,11 @@
 //! are listed up to r_list = r_c + 0.5 Å (where w ≈ 7·10⁻⁶; beyond it a pair
 //! is dropped, as in ASE).
 
-use std::sync::Mutex;
+use std::cell::RefCell;
 
 use atoms::Structure;
 
-use crate::neighbours::VerletList;
+use atoms::VerletList;
 
 use crate::{Potential, PotentialError, check_buffer};
 
@@ -129,6 +129,11 @@ struct PairConstants {
 }
 
 /// Reusable per-call storage, so that repeated calls do not allocate.
+///
+/// One per thread, as the pair potentials keep theirs: the model stays a
+/// plain value without a lock in the hot path, and sharing is safe because
+/// the Verlet list rebuilds whenever the structure, cell or cutoff differ
+/// from those it was built for.
 #[derive(Default)]
 struct Workspace {
     neighbours: VerletList,
@@ -164,7 +169,10 @@ pub struct Emt {
     acut: f64,
     /// Element index per atomic number (usize::MAX: no parameters).
     index_of: [usize; 256],
-    workspaces: Mutex<Vec<Workspace>>,
+}
+
+thread_local! {
+    static WORKSPACE: RefCell<Workspace> = RefCell::new(Workspace::default());
 }
 
 impl std::fmt::Debug for Emt {
@@ -251,7 +259,6 @@ impl Emt {
             rc_list,
             acut,
             index_of,
-            workspaces: Mutex::new(Vec::new()),
         }
     }
 
@@ -274,19 +281,6 @@ impl Emt {
             }
         }
         Ok(())
-    }
-
-    fn take_workspace(&self) -> Workspace {
-        match self.workspaces.lock() {
-            Ok(mut pool) => pool.pop().unwrap_or_default(),
-            Err(_) => Workspace::default(),
-        }
-    }
-
-    fn return_workspace(&self, workspace: Workspace) {
-        if let Ok(mut pool) = self.workspaces.lock() {
-            pool.push(workspace);
-        }
     }
 
     fn compute(
@@ -443,16 +437,10 @@ impl Potential for Emt {
         structure: &Structure,
         forces: &mut [[f64; 3]],
     ) -> Result<f64, PotentialError> {
-        let mut work = self.take_workspace();
-        let result = self.compute(structure, Some(forces), &mut work);
-        self.return_workspace(work);
-        result
+        WORKSPACE.with(|work| self.compute(structure, Some(forces), &mut work.borrow_mut()))
     }
 
     fn energy(&self, structure: &Structure) -> Result<f64, PotentialError> {
-        let mut work = self.take_workspace();
-        let result = self.compute(structure, None, &mut work);
-        self.return_workspace(work);
-        result
+        WORKSPACE.with(|work| self.compute(structure, None, &mut work.borrow_mut()))
     }
 }

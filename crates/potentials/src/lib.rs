@@ -24,8 +24,9 @@
 //!   (a worker) over pipes, so that a crash of foreign code (libxtb) kills
 //!   the worker, not the search; [`relaxation`]: which relaxation a call
 //!   belongs to ([`Potential::begin_relaxation`]).
-//! - [`neighbours`]: the cell list and Verlet list the models use, with a
-//!   canonical pair order so that results are bit-for-bit reproducible.
+//! - Neighbour lists are [`atoms::neighbours`]' cell and Verlet lists, with
+//!   a canonical pair order so that results are bit-for-bit reproducible;
+//!   each model family keeps one list per thread (see `pair.rs`, `emt.rs`).
 
 use atoms::Structure;
 
@@ -34,7 +35,6 @@ pub mod config;
 pub mod emt;
 pub mod lennard_jones;
 pub mod morse;
-pub mod neighbours;
 mod pair;
 pub mod relaxation;
 pub mod valence;
@@ -50,6 +50,15 @@ pub use pair::DIRECT_LOOP_LIMIT;
 pub use relaxation::{Relaxation, RelaxationTracker};
 pub use valence::{Valence, ValenceOptions};
 pub use worker::WorkerPotential;
+
+impl From<atoms::NeighbourError> for PotentialError {
+    fn from(error: atoms::NeighbourError) -> Self {
+        PotentialError::Unsupported {
+            model: "neighbour list".into(),
+            reason: error.to_string(),
+        }
+    }
+}
 
 /// Why a model could not give an energy.
 ///

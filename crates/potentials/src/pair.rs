@@ -5,7 +5,7 @@ use std::cell::RefCell;
 
 use atoms::Structure;
 
-use crate::neighbours::VerletList;
+use atoms::VerletList;
 
 use crate::{PotentialError, check_buffer};
 

@@ -1,7 +1,8 @@
-//! The hot-loop neighbour lists give exactly the pairs of `atoms::neighbour_pairs`.
+//! The reusable neighbour lists give exactly the pairs found by brute force
+//! over lattice shifts, periodic and open axes alike, and agree with
+//! `neighbour_pairs`.
 
-use atoms::{Cell, Structure, neighbour_pairs};
-use curvhop_potentials::neighbours::{CellList, VerletList};
+use curvhop_atoms::{Cell, CellList, NeighbourError, Structure, VerletList, neighbour_pairs};
 use proptest::prelude::*;
 
 fn structure_strategy() -> impl Strategy<Value = Structure> {
@@ -22,12 +23,45 @@ fn structure_strategy() -> impl Strategy<Value = Structure> {
         })
 }
 
+/// Every pair closer than `cutoff` by brute force over all lattice shifts
+/// that could reach it (|n_k| ≤ |f_k(d)| + cutoff / plane spacing + 1).
 fn reference(s: &Structure, cutoff: f64) -> Vec<(u32, u32, [i32; 3])> {
-    let mut pairs: Vec<_> = neighbour_pairs(s, cutoff)
-        .unwrap_or_default()
-        .iter()
-        .map(|p| (p.i as u32, p.j as u32, p.shift))
-        .collect();
+    let lattice = s.lattice().ok().flatten();
+    let n = s.len();
+    let mut pairs = Vec::new();
+    for i in 0..n {
+        for j in i..n {
+            let d: [f64; 3] = std::array::from_fn(|k| s.positions[j][k] - s.positions[i][k]);
+            let bound: [i32; 3] = match &lattice {
+                Some(lattice) => {
+                    let f = lattice.fractional(d);
+                    let h = lattice.plane_spacings();
+                    std::array::from_fn(|k| {
+                        if s.pbc[k] {
+                            (f[k].abs() + cutoff / h[k]).ceil() as i32 + 1
+                        } else {
+                            0
+                        }
+                    })
+                }
+                None => [0; 3],
+            };
+            for a in -bound[0]..=bound[0] {
+                for b in -bound[1]..=bound[1] {
+                    for c in -bound[2]..=bound[2] {
+                        let shift = [a, b, c];
+                        if i == j && shift <= [0; 3] {
+                            continue;
+                        }
+                        let v = lattice.as_ref().map_or(d, |l| l.shifted(d, shift));
+                        if (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() < cutoff {
+                            pairs.push((i as u32, j as u32, shift));
+                        }
+                    }
+                }
+            }
+        }
+    }
     pairs.sort();
     pairs
 }
@@ -36,7 +70,7 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 
     #[test]
-    fn cell_list_matches_atoms_neighbour_pairs(s in structure_strategy(), cutoff in 0.5f64..6.5) {
+    fn cell_list_matches_brute_force(s in structure_strategy(), cutoff in 0.5f64..6.5) {
         let mut list = CellList::new();
         let mut found: Vec<_> = list
             .build(&s, cutoff)?
@@ -44,7 +78,15 @@ proptest! {
             .map(|p| (p.i, p.j, p.lattice_shift))
             .collect();
         found.sort();
-        prop_assert_eq!(found, reference(&s, cutoff));
+        prop_assert_eq!(&found, &reference(&s, cutoff));
+        // The one-call form lists the same pairs, with r_j + shift − r_i.
+        let pairs = neighbour_pairs(&s, cutoff)?;
+        let mut again: Vec<_> = pairs.iter().map(|p| (p.i as u32, p.j as u32, p.shift)).collect();
+        again.sort();
+        prop_assert_eq!(again, found);
+        for p in &pairs {
+            prop_assert!((p.distance - p.vector.iter().map(|x| x * x).sum::<f64>().sqrt()).abs() < 1e-12);
+        }
         // Shift vectors are the lattice translations.
         let cell = s.cell.unwrap_or(Cell::orthorhombic(1.0, 1.0, 1.0));
         for p in list.build(&s, cutoff)? {
@@ -87,8 +129,7 @@ proptest! {
 }
 
 #[test]
-fn gas_phase_without_cell_and_empty_structures()
--> Result<(), curvhop_potentials::neighbours::NeighbourError> {
+fn gas_phase_without_cell_and_empty_structures() -> Result<(), NeighbourError> {
     let mut list = CellList::new();
     let s = Structure::new(
         vec![1, 1, 1],
