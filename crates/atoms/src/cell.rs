@@ -10,6 +10,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::vector::{cross, dot, norm};
+
 /// A cell that cannot be used as asked.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum CellError {
@@ -91,25 +93,6 @@ struct Frame {
     inverse: [[f64; 3]; 3],
     /// Lattice-plane spacings of the completed vectors (Å).
     spacings: [f64; 3],
-}
-
-/// Dot product of two 3-vectors.
-pub fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// Cross product of two 3-vectors.
-pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-/// Euclidean norm of a 3-vector.
-pub fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 /// Signed volume a · (b × c) of three rows (Å³).

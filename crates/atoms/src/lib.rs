@@ -12,6 +12,8 @@ pub mod io;
 pub mod neighbours;
 pub mod selection;
 pub mod structure;
+pub mod superpose;
+pub mod vector;
 
 pub use cell::{Cell, CellError, Lattice};
 pub use elements::{ELEMENTS, Element};

@@ -464,7 +464,8 @@ pub fn neighbour_pairs(structure: &Structure, cutoff: f64) -> Result<Vec<Pair>, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cell::{Cell, norm};
+    use crate::cell::Cell;
+    use crate::vector::norm;
 
     /// All pairs by brute force over a generous range of images.
     fn brute_force(

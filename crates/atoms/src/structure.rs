@@ -359,25 +359,16 @@ impl Structure {
 
     /// Distance between atoms `i` and `j` in Å (minimum image).
     pub fn distance(&self, i: usize, j: usize) -> Result<f64, CellError> {
-        Ok(crate::cell::norm(self.displacement(i, j)?))
+        Ok(crate::vector::norm(self.displacement(i, j)?))
     }
 
     /// Mass-weighted centre of the atoms in `indices`, in Å (positions as stored, no wrapping).
     pub fn center_of_mass(&self, indices: &[usize]) -> [f64; 3] {
-        let mut total = 0.0;
-        let mut center = [0.0; 3];
-        for &i in indices {
-            let m = self.element(i).mass;
-            total += m;
-            for k in 0..3 {
-                center[k] += m * self.positions[i][k];
-            }
-        }
-        if total > 0.0 {
-            center.map(|x| x / total)
-        } else {
-            center
-        }
+        crate::vector::centre_of_mass(
+            indices
+                .iter()
+                .map(|&i| (self.positions[i], self.element(i).mass)),
+        )
     }
 
     /// Move every atom into the cell along the periodic axes (fractional coordinates in [0, 1)).

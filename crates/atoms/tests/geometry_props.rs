@@ -1,7 +1,7 @@
 //! Property tests of the minimum image and the neighbour list against brute
 //! force over lattice shifts, in random (also strongly skewed) triclinic cells.
 
-use curvhop_atoms::cell::{dot, norm};
+use curvhop_atoms::vector::{dot, norm};
 use curvhop_atoms::{Cell, Structure, neighbour_pairs};
 use proptest::prelude::*;
 

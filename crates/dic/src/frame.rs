@@ -2,7 +2,7 @@
 //! rigid-body displacement modes of a set of atoms.
 
 use atoms::Structure;
-use atoms::cell::{cross, norm};
+use atoms::vector::{cross, norm};
 use faer::{Mat, Side};
 use internals::Connectivity;
 
@@ -68,16 +68,9 @@ pub fn whole_offsets(
     Ok(offsets)
 }
 
-/// Mass-weighted centre of `positions` (Å).
+/// Mass-weighted centre of `positions` (Å), masses in amu.
 pub fn centre_of_mass(positions: &[[f64; 3]], masses: &[f64]) -> [f64; 3] {
-    let total: f64 = masses.iter().sum();
-    let mut c = [0.0; 3];
-    for (p, &m) in positions.iter().zip(masses) {
-        for k in 0..3 {
-            c[k] += m * p[k];
-        }
-    }
-    if total > 0.0 { c.map(|x| x / total) } else { c }
+    atoms::vector::centre_of_mass(positions.iter().copied().zip(masses.iter().copied()))
 }
 
 /// The principal axis of `positions` about their centre of mass: the unit
@@ -190,7 +183,7 @@ fn dot_n(a: &[f64], b: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use atoms::cell::dot;
+    use atoms::vector::dot;
 
     #[test]
     fn rigid_modes_are_orthonormal_and_count_six_five_three() {

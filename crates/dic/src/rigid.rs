@@ -14,7 +14,9 @@
 //! vector that turns e into the current axis u ∝ Σ mᵢ sᵢ rᵢ (sᵢ the reference
 //! position of atom i along e), which rotates exactly with the molecule.
 
-use atoms::cell::{cross, dot, norm};
+use atoms::superpose::horn_matrix;
+pub use atoms::superpose::rotation_matrix;
+use atoms::vector::{cross, dot, norm};
 use faer::{Mat, Side};
 
 use crate::error::DicError;
@@ -304,40 +306,6 @@ impl RigidBody {
         }
         Ok((values, rows))
     }
-}
-
-/// Horn's symmetric 4 × 4 matrix whose top eigenvector is the unit quaternion
-/// of the rotation R maximizing Σ w y·(R r), from S_ab = Σ w r_a y_b.
-fn horn_matrix(s: &[[f64; 3]; 3]) -> [[f64; 4]; 4] {
-    let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = *s;
-    [
-        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
-        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
-        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
-        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
-    ]
-}
-
-/// The rotation matrix of unit quaternion q = (w, x, y, z).
-pub fn rotation_matrix(q: [f64; 4]) -> [[f64; 3]; 3] {
-    let [q0, q1, q2, q3] = q;
-    [
-        [
-            q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3,
-            2.0 * (q1 * q2 - q0 * q3),
-            2.0 * (q1 * q3 + q0 * q2),
-        ],
-        [
-            2.0 * (q1 * q2 + q0 * q3),
-            q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
-            2.0 * (q2 * q3 - q0 * q1),
-        ],
-        [
-            2.0 * (q1 * q3 - q0 * q2),
-            2.0 * (q2 * q3 + q0 * q1),
-            q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3,
-        ],
-    ]
 }
 
 /// The rotation R_z(yaw) R_y(pitch) R_x(roll).

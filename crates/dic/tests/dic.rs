@@ -452,10 +452,10 @@ fn subsystem_across_the_cell_boundary_is_made_whole() -> Result<(), DicError> {
     }
     for &i in &molecule {
         for &j in &molecule {
-            let before = atoms::cell::norm(std::array::from_fn(|k| {
+            let before = atoms::vector::norm(std::array::from_fn(|k| {
                 s.positions[j][k] - s.positions[i][k]
             }));
-            let after = atoms::cell::norm(std::array::from_fn(|k| {
+            let after = atoms::vector::norm(std::array::from_fn(|k| {
                 moved.positions[j][k] - moved.positions[i][k]
             }));
             assert!((before - after).abs() < 1e-8);

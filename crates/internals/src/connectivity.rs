@@ -260,11 +260,11 @@ fn join(
             high[k] = high[k].max(p[k]);
         }
     }
-    let mut reach = atoms::cell::norm(std::array::from_fn(|k| high[k] - low[k]));
+    let mut reach = atoms::vector::norm(std::array::from_fn(|k| high[k] - low[k]));
     if let Some(cell) = &target.cell {
         for k in 0..3 {
             if target.pbc[k] {
-                reach += atoms::cell::norm(cell.vectors()[k]);
+                reach += atoms::vector::norm(cell.vectors()[k]);
             }
         }
     }

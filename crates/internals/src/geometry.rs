@@ -122,18 +122,6 @@ impl<'a> Geometry<'a> {
 
 // Small 3-vector algebra; the formulas of the primitives read best with it.
 
-pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-pub(crate) fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-pub(crate) fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-
 /// a + s·b
 pub(crate) fn axpy(a: [f64; 3], s: f64, b: [f64; 3]) -> [f64; 3] {
     [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]]
@@ -143,7 +131,7 @@ pub(crate) fn neg(a: [f64; 3]) -> [f64; 3] {
     [-a[0], -a[1], -a[2]]
 }
 
-pub(crate) use atoms::cell::{cross, dot, norm};
+pub(crate) use atoms::vector::{add, cross, dot, norm, scale, sub};
 
 /// The gradient of f(û) with respect to u, given ∂f/∂û = `g`, for û = u/|u|:
 /// the part of g perpendicular to û, divided by |u|.

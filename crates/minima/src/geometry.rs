@@ -1,8 +1,9 @@
-//! Small geometry for comparing structures: minimum-image displacements,
-//! optimal superposition (Horn's quaternion method) and optimal assignment
-//! (the Hungarian algorithm).
+//! Small geometry for comparing structures: minimum-image displacements and
+//! optimal assignment (the Hungarian algorithm). Superposition is
+//! [`atoms::superpose`], vector helpers [`atoms::vector`].
 
 use atoms::Lattice;
+use atoms::vector::sub;
 
 /// Displacement b − a (Å), minimum image when `lattice` is given.
 pub fn displacement(lattice: Option<&Lattice>, a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -10,144 +11,6 @@ pub fn displacement(lattice: Option<&Lattice>, a: [f64; 3], b: [f64; 3]) -> [f64
     match lattice {
         Some(lattice) => lattice.minimum_image(d).0,
         None => d,
-    }
-}
-
-/// a − b.
-pub fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-/// a · b.
-pub fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// a × b.
-pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-/// |a|.
-pub fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
-}
-
-/// M · v for a 3 × 3 matrix M (rows).
-pub fn apply(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
-    [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
-}
-
-/// M · N for 3 × 3 matrices.
-pub fn matmul(m: &[[f64; 3]; 3], n: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let mut p = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            p[i][j] = (0..3).map(|k| m[i][k] * n[k][j]).sum();
-        }
-    }
-    p
-}
-
-/// The 3 × 3 identity.
-pub const IDENTITY: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-
-/// The proper rotation R minimising Σ |R xᵢ − yᵢ|² over centred point pairs
-/// (Horn, J. Opt. Soc. Am. A 4, 629 (1987): the eigenvector of the largest
-/// eigenvalue of a symmetric 4 × 4 matrix is the optimal unit quaternion).
-pub fn best_rotation(x: &[[f64; 3]], y: &[[f64; 3]]) -> [[f64; 3]; 3] {
-    let mut s = [[0.0; 3]; 3];
-    for (a, b) in x.iter().zip(y) {
-        for i in 0..3 {
-            for j in 0..3 {
-                s[i][j] += a[i] * b[j];
-            }
-        }
-    }
-    let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = s;
-    let n = [
-        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
-        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
-        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
-        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
-    ];
-    let q = largest_eigenvector(n);
-    let [q0, q1, q2, q3] = q;
-    [
-        [
-            q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3,
-            2.0 * (q1 * q2 - q0 * q3),
-            2.0 * (q1 * q3 + q0 * q2),
-        ],
-        [
-            2.0 * (q1 * q2 + q0 * q3),
-            q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
-            2.0 * (q2 * q3 - q0 * q1),
-        ],
-        [
-            2.0 * (q1 * q3 - q0 * q2),
-            2.0 * (q2 * q3 + q0 * q1),
-            q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3,
-        ],
-    ]
-}
-
-/// Eigenvector of the largest eigenvalue of a symmetric 4 × 4 matrix (cyclic Jacobi).
-fn largest_eigenvector(mut a: [[f64; 4]; 4]) -> [f64; 4] {
-    let mut v = [[0.0; 4]; 4];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for _sweep in 0..64 {
-        let off: f64 = (0..4)
-            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i][j] * a[i][j])
-            .sum();
-        let scale: f64 = (0..4).map(|i| a[i][i] * a[i][i]).sum::<f64>() + off;
-        if off <= 1e-30 * scale.max(1e-300) {
-            break;
-        }
-        for p in 0..4 {
-            for q in p + 1..4 {
-                if a[p][q].abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..4 {
-                    let (akp, akq) = (a[k][p], a[k][q]);
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
-                }
-                for k in 0..4 {
-                    let (apk, aqk) = (a[p][k], a[q][k]);
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
-                }
-                for row in &mut v {
-                    let (vp, vq) = (row[p], row[q]);
-                    row[p] = c * vp - s * vq;
-                    row[q] = s * vp + c * vq;
-                }
-            }
-        }
-    }
-    let best = (0..4)
-        .max_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))
-        .unwrap_or(0);
-    let q = [v[0][best], v[1][best], v[2][best], v[3][best]];
-    let length = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-    if length > 0.0 {
-        q.map(|x| x / length)
-    } else {
-        [1.0, 0.0, 0.0, 0.0]
     }
 }
 
@@ -226,50 +89,10 @@ pub fn assignment(cost: &[f64], n: usize) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use atoms::vector::norm;
     use atoms::{Cell, Structure};
     use rand::rngs::Xoshiro256PlusPlus;
     use rand::{RngExt, SeedableRng};
-
-    fn random_rotation(rng: &mut Xoshiro256PlusPlus) -> [[f64; 3]; 3] {
-        let q: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-        let l = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let [a, b, c, d] = q.map(|x| x / l);
-        [
-            [
-                a * a + b * b - c * c - d * d,
-                2.0 * (b * c - a * d),
-                2.0 * (b * d + a * c),
-            ],
-            [
-                2.0 * (b * c + a * d),
-                a * a - b * b + c * c - d * d,
-                2.0 * (c * d - a * b),
-            ],
-            [
-                2.0 * (b * d - a * c),
-                2.0 * (c * d + a * b),
-                a * a - b * b - c * c + d * d,
-            ],
-        ]
-    }
-
-    #[test]
-    fn horn_recovers_a_random_rotation() {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
-        for _ in 0..20 {
-            let r = random_rotation(&mut rng);
-            let x: Vec<[f64; 3]> = (0..6)
-                .map(|_| std::array::from_fn(|_| rng.random_range(-2.0..2.0)))
-                .collect();
-            let y: Vec<[f64; 3]> = x.iter().map(|&p| apply(&r, p)).collect();
-            let found = best_rotation(&x, &y);
-            for i in 0..3 {
-                for j in 0..3 {
-                    assert!((found[i][j] - r[i][j]).abs() < 1e-9, "{found:?} {r:?}");
-                }
-            }
-        }
-    }
 
     #[test]
     fn hungarian_finds_the_cheapest_permutation() {

@@ -96,7 +96,7 @@ impl SurfaceSites {
             .filter(|&&j| j != first)
             .map(|&j| {
                 let d = lattice
-                    .minimum_image(crate::geometry::sub(slab.positions[j], origin))
+                    .minimum_image(atoms::vector::sub(slab.positions[j], origin))
                     .0;
                 [d[0], d[1]]
             })

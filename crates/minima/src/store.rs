@@ -76,8 +76,10 @@ use serde::{Deserialize, Serialize};
 use potentials::Potential;
 
 use crate::classify::{self, Classification, ClassifyError, Molecules};
-use crate::geometry::{self, IDENTITY, apply, assignment, best_rotation, dot, norm, sub};
+use crate::geometry::{self, assignment};
 use atoms::Lattice;
+use atoms::superpose::best_rotation;
+use atoms::vector::{IDENTITY, apply, cross, dot, matmul, norm, sub};
 use relax::{RelaxError, RelaxOptions, Relaxed};
 
 /// Default `energy_tolerance` (eV, or ε).
@@ -462,10 +464,10 @@ impl Comparer {
         let mut rotations = vec![IDENTITY];
         if vectors.len() == 2 {
             let (a, b) = (vectors[0], vectors[1]);
-            let normal = geometry::cross(a, b);
+            let normal = cross(a, b);
             let n = normal.map(|x| x / norm(normal));
             let e1 = a.map(|x| x / norm(a));
-            let e2 = geometry::cross(n, e1);
+            let e2 = cross(n, e1);
             let mut mirror = IDENTITY;
             for i in 0..3 {
                 for j in 0..3 {
@@ -478,7 +480,7 @@ impl Comparer {
             };
             for k in 0..12 {
                 let r = rotation_about(n, k as f64 * std::f64::consts::PI / 6.0);
-                for candidate in [r, geometry::matmul(&r, &mirror)] {
+                for candidate in [r, matmul(&r, &mirror)] {
                     if candidate
                         .iter()
                         .flatten()
@@ -835,7 +837,7 @@ impl Comparer {
                 .max_by(|&i, &j| radius(xa[i]).total_cmp(&radius(xa[j])))
                 .unwrap_or(atoms[0]);
             let axis = xa[first].map(|x| x / radius(xa[first]).max(1e-12));
-            let off_axis = |p: [f64; 3]| norm(geometry::cross(p, axis));
+            let off_axis = |p: [f64; 3]| norm(cross(p, axis));
             let second = atoms
                 .iter()
                 .copied()

@@ -205,9 +205,9 @@ impl LennardJonesCoupling {
                                 let (e, de_dr) =
                                     lennard_jones_switched(r2, distance, depth, start, cutoff);
                                 energy += e;
-                                let g = scale(de_dr / r2.sqrt(), v);
+                                let g = scale(v, de_dr / r2.sqrt());
                                 add_to(&mut forces[a], g);
-                                add_to(&mut forces[b], scale(-1.0, g));
+                                add_to(&mut forces[b], scale(g, -1.0));
                             }
                         };
                         match &images {

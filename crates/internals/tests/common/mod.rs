@@ -108,13 +108,7 @@ pub fn point(range: f64) -> impl Strategy<Value = [f64; 3]> {
     prop::array::uniform3(-range..range)
 }
 
-pub fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-pub fn norm(a: [f64; 3]) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
-}
+pub use atoms::vector::{norm, sub};
 
 /// The angle a–b–c in rad.
 pub fn angle(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {

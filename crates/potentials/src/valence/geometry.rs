@@ -2,21 +2,7 @@
 //! cosines, dihedral cosines and out-of-plane sines, each as a value and its
 //! gradient with respect to the bond vectors it is built from.
 
-/// a · b.
-#[inline]
-pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// a × b.
-#[inline]
-pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
+pub(crate) use atoms::vector::{add_to, cross, dot, scale};
 
 /// x a + y b.
 #[inline]
@@ -26,20 +12,6 @@ pub(crate) fn combine(x: f64, a: [f64; 3], y: f64, b: [f64; 3]) -> [f64; 3] {
         x * a[1] + y * b[1],
         x * a[2] + y * b[2],
     ]
-}
-
-/// x a.
-#[inline]
-pub(crate) fn scale(x: f64, a: [f64; 3]) -> [f64; 3] {
-    [x * a[0], x * a[1], x * a[2]]
-}
-
-/// a += b.
-#[inline]
-pub(crate) fn add_to(a: &mut [f64; 3], b: [f64; 3]) {
-    a[0] += b[0];
-    a[1] += b[1];
-    a[2] += b[2];
 }
 
 /// A smooth step down from 1 (x ≤ `start`) to 0 (x ≥ `end`): the quintic
@@ -88,7 +60,7 @@ pub(crate) fn linearity_switch(
     let (c, du, dv) = cos_angle(u, v);
     let (g, slope) = switch_down(c * c, start, end);
     let factor = 2.0 * c * slope;
-    (g, scale(factor, du), scale(factor, dv))
+    (g, scale(du, factor), scale(dv, factor))
 }
 
 /// cos φ of the dihedral defined by consecutive bond vectors b1 = r_j − r_i,

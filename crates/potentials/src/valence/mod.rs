@@ -297,20 +297,20 @@ impl Valence {
             let binding_slope = 2.0 * bond.alpha * (e1 * e1 - e1);
             energy.stretch += bond.depth * (1.0 - s * binding);
             let de_dr = -bond.depth * (ds * binding + s * binding_slope);
-            gradient[b] = scale(de_dr / r, d);
+            gradient[b] = scale(d, de_dr / r);
             vectors.push(d);
             lengths.push(r);
             shifts.push(shift);
             switches.push((s, ds));
         }
-        let arm = |a: Arm| -> [f64; 3] { scale(a.sign, vectors[a.bond]) };
+        let arm = |a: Arm| -> [f64; 3] { scale(vectors[a.bond], a.sign) };
         // d(s of the arm's bond)/d(arm vector).
         let switch_gradient = |a: Arm| -> [f64; 3] {
             let (_, ds) = switches[a.bond];
-            scale(a.sign * ds / lengths[a.bond], vectors[a.bond])
+            scale(vectors[a.bond], a.sign * ds / lengths[a.bond])
         };
         let add = |gradient: &mut [[f64; 3]], a: Arm, g: [f64; 3]| {
-            add_to(&mut gradient[a.bond], scale(a.sign, g));
+            add_to(&mut gradient[a.bond], scale(g, a.sign));
         };
 
         // Bends.
@@ -331,10 +331,10 @@ impl Valence {
                 (coefficient * delta * delta, 2.0 * coefficient * delta)
             };
             energy.bend += weight * f;
-            let mut gu = scale(weight * slope, dcu);
-            add_to(&mut gu, scale(f * sv, switch_gradient(au)));
-            let mut gv = scale(weight * slope, dcv);
-            add_to(&mut gv, scale(f * su, switch_gradient(av)));
+            let mut gu = scale(dcu, weight * slope);
+            add_to(&mut gu, scale(switch_gradient(au), f * sv));
+            let mut gv = scale(dcv, weight * slope);
+            add_to(&mut gv, scale(switch_gradient(av), f * su));
             add(&mut gradient, au, gu);
             add(&mut gradient, av, gv);
         }
@@ -353,7 +353,7 @@ impl Valence {
                 continue;
             }
             let (b1, b2, b3) = (arm(a1), arm(a2), arm(a3));
-            let (minus_b1, minus_b2) = (scale(-1.0, b1), scale(-1.0, b2));
+            let (minus_b1, minus_b2) = (scale(b1, -1.0), scale(b2, -1.0));
             let (g1, dg1_p, dg1_q) = linearity_switch(minus_b1, b2, lin_start, lin_end);
             let (g2, dg2_p, dg2_q) = linearity_switch(minus_b2, b3, lin_start, lin_end);
             let weight = bonds_weight * g1 * g2;
@@ -368,20 +368,20 @@ impl Valence {
             energy.torsion += weight * f;
             // d(weight)/d(b1), d(b2), d(b3).
             let g12 = g1 * g2;
-            let mut w1 = scale(s2 * s3 * g12, switch_gradient(a1));
-            add_to(&mut w1, scale(-bonds_weight * g2, dg1_p));
-            let mut w2 = scale(s1 * s3 * g12, switch_gradient(a2));
-            add_to(&mut w2, scale(bonds_weight * g2, dg1_q));
-            add_to(&mut w2, scale(-bonds_weight * g1, dg2_p));
-            let mut w3 = scale(s1 * s2 * g12, switch_gradient(a3));
-            add_to(&mut w3, scale(bonds_weight * g1, dg2_q));
+            let mut w1 = scale(switch_gradient(a1), s2 * s3 * g12);
+            add_to(&mut w1, scale(dg1_p, -bonds_weight * g2));
+            let mut w2 = scale(switch_gradient(a2), s1 * s3 * g12);
+            add_to(&mut w2, scale(dg1_q, bonds_weight * g2));
+            add_to(&mut w2, scale(dg2_p, -bonds_weight * g1));
+            let mut w3 = scale(switch_gradient(a3), s1 * s2 * g12);
+            add_to(&mut w3, scale(dg2_q, bonds_weight * g1));
             let ws = weight * slope;
-            let mut grad1 = scale(ws, dc1);
-            add_to(&mut grad1, scale(f, w1));
-            let mut grad2 = scale(ws, dc2);
-            add_to(&mut grad2, scale(f, w2));
-            let mut grad3 = scale(ws, dc3);
-            add_to(&mut grad3, scale(f, w3));
+            let mut grad1 = scale(dc1, ws);
+            add_to(&mut grad1, scale(w1, f));
+            let mut grad2 = scale(dc2, ws);
+            add_to(&mut grad2, scale(w2, f));
+            let mut grad3 = scale(dc3, ws);
+            add_to(&mut grad3, scale(w3, f));
             add(&mut gradient, a1, grad1);
             add(&mut gradient, a2, grad2);
             add(&mut gradient, a3, grad3);
@@ -411,14 +411,14 @@ impl Valence {
             let slope = inversion.force_constant * delta;
             energy.inversion += weight * f;
             let ws = weight * slope;
-            let mut grad_a = scale(ws, dfa);
-            add_to(&mut grad_a, scale(f * sb * sc * g, switch_gradient(aa)));
-            add_to(&mut grad_a, scale(f * bonds_weight, dg_a));
-            let mut grad_b = scale(ws, dfb);
-            add_to(&mut grad_b, scale(f * sa * sc * g, switch_gradient(ab)));
-            add_to(&mut grad_b, scale(f * bonds_weight, dg_b));
-            let mut grad_c = scale(ws, dfc);
-            add_to(&mut grad_c, scale(f * sa * sb * g, switch_gradient(ac)));
+            let mut grad_a = scale(dfa, ws);
+            add_to(&mut grad_a, scale(switch_gradient(aa), f * sb * sc * g));
+            add_to(&mut grad_a, scale(dg_a, f * bonds_weight));
+            let mut grad_b = scale(dfb, ws);
+            add_to(&mut grad_b, scale(switch_gradient(ab), f * sa * sc * g));
+            add_to(&mut grad_b, scale(dg_b, f * bonds_weight));
+            let mut grad_c = scale(dfc, ws);
+            add_to(&mut grad_c, scale(switch_gradient(ac), f * sa * sb * g));
             add(&mut gradient, aa, grad_a);
             add(&mut gradient, ab, grad_b);
             add(&mut gradient, ac, grad_c);
@@ -428,7 +428,7 @@ impl Valence {
         for (b, bond) in topology.bonds.iter().enumerate() {
             let g = gradient[b];
             add_to(&mut forces[bond.i], g);
-            add_to(&mut forces[bond.j], scale(-1.0, g));
+            add_to(&mut forces[bond.j], scale(g, -1.0));
         }
 
         // Non-bonded.
@@ -476,9 +476,9 @@ impl Valence {
             }
             let (e, de_dr) = self.lennard_jones(r2, pair.distance, pair.depth);
             energy += e;
-            let g = scale(de_dr / r2.sqrt(), d);
+            let g = scale(d, de_dr / r2.sqrt());
             add_to(&mut forces[pair.a], g);
-            add_to(&mut forces[pair.b], scale(-1.0, g));
+            add_to(&mut forces[pair.b], scale(g, -1.0));
         }
         energy
     }
@@ -527,9 +527,9 @@ impl Valence {
             let r2 = pair.distance * pair.distance;
             let (e, de_dr) = self.lennard_jones(r2, (xa * xb).sqrt(), (da * db).sqrt());
             energy += e;
-            let g = scale(de_dr / pair.distance, pair.vector);
+            let g = scale(pair.vector, de_dr / pair.distance);
             add_to(&mut forces[pair.i], g);
-            add_to(&mut forces[pair.j], scale(-1.0, g));
+            add_to(&mut forces[pair.j], scale(g, -1.0));
         }
         Ok(energy)
     }

@@ -4,9 +4,10 @@
 
 use std::collections::HashSet;
 
+use atoms::vector::norm;
 use atoms::{Lattice, Structure, neighbour_pairs};
 
-use super::geometry::{cos_angle, dot, sin_out_of_plane};
+use super::geometry::{cos_angle, sin_out_of_plane};
 use super::parameters::{
     KCAL_PER_MOL, UFF_FORCE_PREFACTOR, UFF_INVERSION_CARBONYL, UFF_INVERSION_SP2,
     UFF_SP2_TORSION_BOND_ORDER, UFF_SP2_TORSION_PREFACTOR, UFF_TORSION_SP3_SP2,
@@ -163,10 +164,6 @@ pub(crate) fn bond_vector(
         Some(lattice) => lattice.minimum_image(d),
         None => (d, [0; 3]),
     }
-}
-
-fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 /// Neighbours of one atom: (other atom, arm from this atom to it).
