@@ -20,7 +20,7 @@ use crate::bench::{Row, median_seconds, peer_python, project_root};
 /// The (2×2) four-layer CH4/Ag(111) slab (21 atoms) or its 3×3 repeat (189).
 fn slab(repeat: usize) -> Result<Structure> {
     let base = atoms::io::read_first(&project_root().join("tests/data/ch4_ag111_2x2x4.extxyz"))?;
-    let cell = base.cell.as_ref().context("the slab has a cell")?.vectors;
+    let cell = base.cell.as_ref().context("the slab has a cell")?.vectors();
     let mut numbers = Vec::new();
     let mut positions = Vec::new();
     for i in 0..repeat {
@@ -34,7 +34,7 @@ fn slab(repeat: usize) -> Result<Structure> {
     }
     let r = repeat as f64;
     let vectors = [cell[0].map(|x| x * r), cell[1].map(|x| x * r), cell[2]];
-    Ok(Structure::new(numbers, positions).with_cell(Cell { vectors }, base.pbc))
+    Ok(Structure::new(numbers, positions).with_cell(Cell::new(vectors), base.pbc))
 }
 
 fn read_exact(stream: &mut impl Read, n: usize) -> std::io::Result<Vec<u8>> {

@@ -33,10 +33,12 @@ pub mod io;
 pub mod neighbours;
 pub mod selection;
 pub mod structure;
+pub mod superpose;
+pub mod vector;
 
-pub use cell::{Cell, CellError};
+pub use cell::{Cell, CellError, Lattice};
 pub use elements::{ELEMENTS, Element};
 pub use io::ReadError;
-pub use neighbours::{Pair, neighbour_pairs};
+pub use neighbours::{CellList, ListedPair, NeighbourError, Pair, VerletList, neighbour_pairs};
 pub use selection::{Selection, SelectionError, select};
 pub use structure::{InfoValue, PerAtom, Structure, StructureError};

@@ -76,7 +76,10 @@ use serde::{Deserialize, Serialize};
 use potentials::Potential;
 
 use crate::classify::{self, Classification, ClassifyError, Molecules};
-use crate::geometry::{self, IDENTITY, Lattice, apply, assignment, best_rotation, dot, norm, sub};
+use crate::geometry::{self, assignment};
+use atoms::Lattice;
+use atoms::superpose::best_rotation;
+use atoms::vector::{IDENTITY, apply, cross, dot, matmul, norm, sub};
 use relax::{RelaxError, RelaxOptions, Relaxed};
 
 /// Default `energy_tolerance` (eV, or ε).
@@ -364,7 +367,7 @@ impl Comparer {
         sorted.dedup();
         let molecule_atoms = &sorted[..];
         let n = reference.len();
-        let lattice = Lattice::of(reference)?;
+        let lattice = reference.lattice()?;
         let in_molecule = |i: usize| molecule_atoms.binary_search(&i).is_ok();
         let substrate: Vec<usize> = (0..n).filter(|&i| !in_molecule(i)).collect();
         let (identity, compared, class, compared_bonds) = if molecule_atoms.is_empty() {
@@ -461,10 +464,10 @@ impl Comparer {
         let mut rotations = vec![IDENTITY];
         if vectors.len() == 2 {
             let (a, b) = (vectors[0], vectors[1]);
-            let normal = geometry::cross(a, b);
+            let normal = cross(a, b);
             let n = normal.map(|x| x / norm(normal));
             let e1 = a.map(|x| x / norm(a));
-            let e2 = geometry::cross(n, e1);
+            let e2 = cross(n, e1);
             let mut mirror = IDENTITY;
             for i in 0..3 {
                 for j in 0..3 {
@@ -477,7 +480,7 @@ impl Comparer {
             };
             for k in 0..12 {
                 let r = rotation_about(n, k as f64 * std::f64::consts::PI / 6.0);
-                for candidate in [r, geometry::matmul(&r, &mirror)] {
+                for candidate in [r, matmul(&r, &mirror)] {
                     if candidate
                         .iter()
                         .flatten()
@@ -510,14 +513,17 @@ impl Comparer {
                     let p = op.apply(reference.positions[i]);
                     self.substrate.iter().any(|&k| {
                         self.numbers[k] == self.numbers[i]
-                            && norm(lattice.minimum_image(sub(reference.positions[k], p)))
+                            && norm(lattice.minimum_image(sub(reference.positions[k], p)).0)
                                 <= tolerance
                     })
                 });
                 let known = operations.iter().any(|known: &SymmetryOp| {
                     known.rotation == op.rotation
-                        && norm(lattice.minimum_image(sub(known.translation, op.translation)))
-                            < 1e-6
+                        && norm(
+                            lattice
+                                .minimum_image(sub(known.translation, op.translation))
+                                .0,
+                        ) < 1e-6
                 });
                 if maps_substrate && !known {
                     operations.push(op);
@@ -719,7 +725,9 @@ impl Comparer {
                 .filter(|&&j| self.class[j] == self.class[first])
                 .map(|&j| SymmetryOp {
                     rotation: IDENTITY,
-                    translation: lattice.minimum_image(sub(b.positions[j], a.positions[first])),
+                    translation: lattice
+                        .minimum_image(sub(b.positions[j], a.positions[first]))
+                        .0,
                 })
                 .collect::<Vec<_>>();
             &translations
@@ -829,7 +837,7 @@ impl Comparer {
                 .max_by(|&i, &j| radius(xa[i]).total_cmp(&radius(xa[j])))
                 .unwrap_or(atoms[0]);
             let axis = xa[first].map(|x| x / radius(xa[first]).max(1e-12));
-            let off_axis = |p: [f64; 3]| norm(geometry::cross(p, axis));
+            let off_axis = |p: [f64; 3]| norm(cross(p, axis));
             let second = atoms
                 .iter()
                 .copied()
@@ -1243,7 +1251,7 @@ pub(crate) mod tests {
         let shifted = move_molecule(&s, &|p| [p[0] + a2[0], p[1] + a2[1], p[2]]);
         assert!(comparer.same(&s, -1.0, &shifted, -1.0)?);
         // By a vector of the cell itself, with atoms listed in another order.
-        let cell = s.cell.map(|c| c.vectors).unwrap_or_default();
+        let cell = s.cell.map(|c| *c.vectors()).unwrap_or_default();
         let wrapped = move_molecule(&s, &|p| [p[0] - cell[1][0], p[1] - cell[1][1], p[2]]);
         let mut order: Vec<usize> = (0..s.len()).collect();
         order.swap(12, 15); // two free top-layer silver atoms

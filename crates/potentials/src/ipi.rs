@@ -438,7 +438,7 @@ impl IpiServer {
             });
         }
         if let Some(cell) = &reference.cell
-            && invert(&transpose(&cell.vectors)).is_none()
+            && invert(&transpose(cell.vectors())).is_none()
         {
             return Err(PotentialError::Unsupported {
                 model: MODEL.into(),
@@ -657,7 +657,7 @@ impl IpiServer {
         structure
             .cell
             .as_ref()
-            .map_or(self.vacuum_cell, |cell| cell.vectors)
+            .map_or(self.vacuum_cell, |cell| *cell.vectors())
     }
 
     /// One exchange: positions out, energy (Ha) and forces (Ha/Bohr) back.

@@ -27,8 +27,9 @@
 //! - [`ipi::IpiServer`]: curvhop as an i-PI socket server, the energy
 //!   computed by whichever engine connects as a client (ASE calculators,
 //!   CP2K, LAMMPS, i-PI's driver), over Unix or TCP sockets.
-//! - [`neighbours`]: the cell list and Verlet list the models use, with a
-//!   canonical pair order so that results are bit-for-bit reproducible.
+//! - Neighbour lists are [`atoms::neighbours`]' cell and Verlet lists, with
+//!   a canonical pair order so that results are bit-for-bit reproducible;
+//!   each model family keeps one list per thread (see `pair.rs`, `emt.rs`).
 //!
 //! ```
 //! use atoms::Structure;
@@ -54,7 +55,6 @@ pub mod emt;
 pub mod ipi;
 pub mod lennard_jones;
 pub mod morse;
-pub mod neighbours;
 mod pair;
 pub mod relaxation;
 pub mod valence;
@@ -71,6 +71,15 @@ pub use pair::DIRECT_LOOP_LIMIT;
 pub use relaxation::{Relaxation, RelaxationTracker};
 pub use valence::{Valence, ValenceOptions};
 pub use worker::WorkerPotential;
+
+impl From<atoms::NeighbourError> for PotentialError {
+    fn from(error: atoms::NeighbourError) -> Self {
+        PotentialError::Unsupported {
+            model: "neighbour list".into(),
+            reason: error.to_string(),
+        }
+    }
+}
 
 /// Why a model could not give an energy.
 ///

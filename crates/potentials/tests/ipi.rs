@@ -278,9 +278,11 @@ fn assert_mock_result(result: (f64, Vec<[f64; 3]>), structure: &Structure) {
 fn units_cell_layout_and_needinit_once() {
     let name = unique("units");
     let mut slab = water();
-    slab.cell = Some(Cell {
-        vectors: [[5.0, 0.0, 0.0], [2.5, 4.33, 0.0], [0.3, 0.2, 12.0]],
-    });
+    slab.cell = Some(Cell::new([
+        [5.0, 0.0, 0.0],
+        [2.5, 4.33, 0.0],
+        [0.3, 0.2, 12.0],
+    ]));
     slab.pbc = [true, true, false];
     let server = IpiServer::new(
         &IpiOptions {
@@ -302,7 +304,7 @@ fn units_cell_layout_and_needinit_once() {
     assert_eq!(seen.inits, vec![(0, b"hello engine".to_vec())]);
     assert_eq!(seen.cells.len(), 3);
     // Lattice vectors as columns, row-major, in Bohr: ASE's cell.T / Bohr.
-    let v = slab.cell.as_ref().map(|c| c.vectors).unwrap_or_default();
+    let v = slab.cell.as_ref().map(|c| *c.vectors()).unwrap_or_default();
     let cell = seen.cells[0];
     for i in 0..3 {
         for j in 0..3 {

@@ -79,7 +79,7 @@ use self::geometry::{
 };
 use self::parameters::KCAL_PER_MOL;
 use self::parameters::{LINEARITY_END_DEGREES, LINEARITY_START_DEGREES};
-use self::topology::{Arm, Bend, Images, Inversion, Topology, Torsion, bond_vector};
+use self::topology::{Arm, Bend, Inversion, Topology, Torsion, bond_vector, lattice_of};
 use crate::{Potential, PotentialError, check_buffer};
 
 /// Options of the valence model (the `[potential]` table with `kind = "valence"`).
@@ -270,7 +270,7 @@ impl Valence {
     ) -> Result<ValenceEnergy, PotentialError> {
         check_buffer(structure, forces)?;
         self.check_structure(structure)?;
-        let images = Images::of(structure, self.name())?;
+        let images = lattice_of(structure, self.name())?;
         forces.fill([0.0; 3]);
         let positions = &structure.positions;
         let topology = &self.topology;
@@ -289,7 +289,7 @@ impl Valence {
         for (b, bond) in topology.bonds.iter().enumerate() {
             let g = gradient[b];
             add_to(&mut forces[bond.i], g);
-            add_to(&mut forces[bond.j], scale(-1.0, g));
+            add_to(&mut forces[bond.j], scale(g, -1.0));
         }
 
         // Non-bonded.
@@ -310,7 +310,11 @@ impl Valence {
     /// The Morse stretches with their breaking switches: their energy (eV)
     /// and the bond vectors, switches and dE/d(bond vector) the angle terms
     /// build on.
-    fn stretch_terms(&self, positions: &[[f64; 3]], images: Option<&Images>) -> (f64, BondTerms) {
+    fn stretch_terms(
+        &self,
+        positions: &[[f64; 3]],
+        images: Option<&atoms::Lattice>,
+    ) -> (f64, BondTerms) {
         let mut energy = 0.0;
         let nb = self.topology.bonds.len();
         let mut vectors = Vec::with_capacity(nb);
@@ -332,7 +336,7 @@ impl Valence {
             let binding_slope = 2.0 * bond.alpha * (e1 * e1 - e1);
             energy += bond.depth * (1.0 - s * binding);
             let de_dr = -bond.depth * (ds * binding + s * binding_slope);
-            gradient[b] = scale(de_dr / r, d);
+            gradient[b] = scale(d, de_dr / r);
             vectors.push(d);
             lengths.push(r);
             shifts.push(shift);
@@ -378,9 +382,9 @@ impl Valence {
             }
             let (e, de_dr) = self.lennard_jones(r2, pair.distance, pair.depth);
             energy += e;
-            let g = scale(de_dr / r2.sqrt(), d);
+            let g = scale(d, de_dr / r2.sqrt());
             add_to(&mut forces[pair.a], g);
-            add_to(&mut forces[pair.b], scale(-1.0, g));
+            add_to(&mut forces[pair.b], scale(g, -1.0));
         }
         energy
     }
@@ -429,9 +433,9 @@ impl Valence {
             let r2 = pair.distance * pair.distance;
             let (e, de_dr) = self.lennard_jones(r2, (xa * xb).sqrt(), (da * db).sqrt());
             energy += e;
-            let g = scale(de_dr / pair.distance, pair.vector);
+            let g = scale(pair.vector, de_dr / pair.distance);
             add_to(&mut forces[pair.i], g);
-            add_to(&mut forces[pair.j], scale(-1.0, g));
+            add_to(&mut forces[pair.j], scale(g, -1.0));
         }
         Ok(energy)
     }
@@ -530,18 +534,18 @@ struct BondTerms {
 impl BondTerms {
     /// The vector of an arm (its bond's vector, oriented away from the centre).
     fn arm(&self, a: Arm) -> [f64; 3] {
-        scale(a.sign, self.vectors[a.bond])
+        scale(self.vectors[a.bond], a.sign)
     }
 
     /// d(s of the arm's bond)/d(arm vector).
     fn switch_gradient(&self, a: Arm) -> [f64; 3] {
         let (_, ds) = self.switches[a.bond];
-        scale(a.sign * ds / self.lengths[a.bond], self.vectors[a.bond])
+        scale(self.vectors[a.bond], a.sign * ds / self.lengths[a.bond])
     }
 
     /// Add dE/d(arm vector) `g` to the arm's bond.
     fn add(&mut self, a: Arm, g: [f64; 3]) {
-        add_to(&mut self.gradient[a.bond], scale(a.sign, g));
+        add_to(&mut self.gradient[a.bond], scale(g, a.sign));
     }
 }
 
@@ -565,10 +569,10 @@ fn bend_terms(bends: &[Bend], bonds: &mut BondTerms) -> f64 {
             (coefficient * delta * delta, 2.0 * coefficient * delta)
         };
         energy += weight * f;
-        let mut gu = scale(weight * slope, dcu);
-        add_to(&mut gu, scale(f * sv, bonds.switch_gradient(au)));
-        let mut gv = scale(weight * slope, dcv);
-        add_to(&mut gv, scale(f * su, bonds.switch_gradient(av)));
+        let mut gu = scale(dcu, weight * slope);
+        add_to(&mut gu, scale(bonds.switch_gradient(au), f * sv));
+        let mut gv = scale(dcv, weight * slope);
+        add_to(&mut gv, scale(bonds.switch_gradient(av), f * su));
         bonds.add(au, gu);
         bonds.add(av, gv);
     }
@@ -591,7 +595,7 @@ fn torsion_terms(torsions: &[Torsion], linearity: (f64, f64), bonds: &mut BondTe
             continue;
         }
         let (b1, b2, b3) = (bonds.arm(a1), bonds.arm(a2), bonds.arm(a3));
-        let (minus_b1, minus_b2) = (scale(-1.0, b1), scale(-1.0, b2));
+        let (minus_b1, minus_b2) = (scale(b1, -1.0), scale(b2, -1.0));
         let (g1, dg1_p, dg1_q) = linearity_switch(minus_b1, b2, lin_start, lin_end);
         let (g2, dg2_p, dg2_q) = linearity_switch(minus_b2, b3, lin_start, lin_end);
         let weight = bonds_weight * g1 * g2;
@@ -606,20 +610,20 @@ fn torsion_terms(torsions: &[Torsion], linearity: (f64, f64), bonds: &mut BondTe
         energy += weight * f;
         // d(weight)/d(b1), d(b2), d(b3).
         let g12 = g1 * g2;
-        let mut w1 = scale(s2 * s3 * g12, bonds.switch_gradient(a1));
-        add_to(&mut w1, scale(-bonds_weight * g2, dg1_p));
-        let mut w2 = scale(s1 * s3 * g12, bonds.switch_gradient(a2));
-        add_to(&mut w2, scale(bonds_weight * g2, dg1_q));
-        add_to(&mut w2, scale(-bonds_weight * g1, dg2_p));
-        let mut w3 = scale(s1 * s2 * g12, bonds.switch_gradient(a3));
-        add_to(&mut w3, scale(bonds_weight * g1, dg2_q));
+        let mut w1 = scale(bonds.switch_gradient(a1), s2 * s3 * g12);
+        add_to(&mut w1, scale(dg1_p, -bonds_weight * g2));
+        let mut w2 = scale(bonds.switch_gradient(a2), s1 * s3 * g12);
+        add_to(&mut w2, scale(dg1_q, bonds_weight * g2));
+        add_to(&mut w2, scale(dg2_p, -bonds_weight * g1));
+        let mut w3 = scale(bonds.switch_gradient(a3), s1 * s2 * g12);
+        add_to(&mut w3, scale(dg2_q, bonds_weight * g1));
         let ws = weight * slope;
-        let mut grad1 = scale(ws, dc1);
-        add_to(&mut grad1, scale(f, w1));
-        let mut grad2 = scale(ws, dc2);
-        add_to(&mut grad2, scale(f, w2));
-        let mut grad3 = scale(ws, dc3);
-        add_to(&mut grad3, scale(f, w3));
+        let mut grad1 = scale(dc1, ws);
+        add_to(&mut grad1, scale(w1, f));
+        let mut grad2 = scale(dc2, ws);
+        add_to(&mut grad2, scale(w2, f));
+        let mut grad3 = scale(dc3, ws);
+        add_to(&mut grad3, scale(w3, f));
         bonds.add(a1, grad1);
         bonds.add(a2, grad2);
         bonds.add(a3, grad3);
@@ -654,22 +658,22 @@ fn inversion_terms(inversions: &[Inversion], linearity: (f64, f64), bonds: &mut 
         let slope = inversion.force_constant * delta;
         energy += weight * f;
         let ws = weight * slope;
-        let mut grad_a = scale(ws, dfa);
+        let mut grad_a = scale(dfa, ws);
         add_to(
             &mut grad_a,
-            scale(f * sb * sc * g, bonds.switch_gradient(aa)),
+            scale(bonds.switch_gradient(aa), f * sb * sc * g),
         );
-        add_to(&mut grad_a, scale(f * bonds_weight, dg_a));
-        let mut grad_b = scale(ws, dfb);
+        add_to(&mut grad_a, scale(dg_a, f * bonds_weight));
+        let mut grad_b = scale(dfb, ws);
         add_to(
             &mut grad_b,
-            scale(f * sa * sc * g, bonds.switch_gradient(ab)),
+            scale(bonds.switch_gradient(ab), f * sa * sc * g),
         );
-        add_to(&mut grad_b, scale(f * bonds_weight, dg_b));
-        let mut grad_c = scale(ws, dfc);
+        add_to(&mut grad_b, scale(dg_b, f * bonds_weight));
+        let mut grad_c = scale(dfc, ws);
         add_to(
             &mut grad_c,
-            scale(f * sa * sb * g, bonds.switch_gradient(ac)),
+            scale(bonds.switch_gradient(ac), f * sa * sb * g),
         );
         bonds.add(aa, grad_a);
         bonds.add(ab, grad_b);
