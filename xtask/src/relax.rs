@@ -172,6 +172,7 @@ fn ours(start: &Structure, kind: OptimizerKind) -> Result<Outcome> {
         OptimizerKind::Lbfgs => "L-BFGS",
         OptimizerKind::Bfgs => "BFGS",
         OptimizerKind::Fire => "FIRE",
+        OptimizerKind::Internal => "internal",
     };
     Ok(Outcome {
         code: format!("curvhop {name}"),

@@ -26,6 +26,7 @@
 
 mod bfgs;
 mod fire;
+mod internal;
 mod lbfgs;
 
 use std::fmt;
@@ -46,22 +47,26 @@ pub enum OptimizerKind {
     Bfgs,
     /// ASE's `FIRE` (fast inertial relaxation engine) with ASE's defaults.
     Fire,
+    /// Quasi-Newton in complete delocalized internal coordinates (CDICs with a model Hessian; see `internal.rs`).
+    Internal,
 }
 
 impl OptimizerKind {
     /// All optimizers, in the order the CLI lists them.
-    pub const ALL: [OptimizerKind; 3] = [
+    pub const ALL: [OptimizerKind; 4] = [
         OptimizerKind::Lbfgs,
         OptimizerKind::Bfgs,
         OptimizerKind::Fire,
+        OptimizerKind::Internal,
     ];
 
-    /// The name used on the command line and in config files (`lbfgs`, `bfgs`, `fire`).
+    /// The name used on the command line and in config files (`lbfgs`, `bfgs`, `fire`, `internal`).
     pub fn name(self) -> &'static str {
         match self {
             OptimizerKind::Lbfgs => "lbfgs",
             OptimizerKind::Bfgs => "bfgs",
             OptimizerKind::Fire => "fire",
+            OptimizerKind::Internal => "internal",
         }
     }
 }
@@ -72,9 +77,9 @@ impl fmt::Display for OptimizerKind {
     }
 }
 
-/// An optimizer name that is not `lbfgs`, `bfgs` or `fire`.
+/// An optimizer name that is not `lbfgs`, `bfgs`, `fire` or `internal`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown optimizer `{0}`; expected one of lbfgs, bfgs, fire")]
+#[error("unknown optimizer `{0}`; expected one of lbfgs, bfgs, fire, internal")]
 pub struct UnknownOptimizer(pub String);
 
 impl FromStr for OptimizerKind {
@@ -283,6 +288,14 @@ pub enum RelaxError {
     SingularHessian {
         /// The optimizer step.
         step: usize,
+    },
+    /// Not even Cartesian coordinates could be set up for the internal-coordinate optimizer.
+    #[error("internal coordinates failed at step {step}: {source}")]
+    Coordinates {
+        /// The optimizer step.
+        step: usize,
+        /// The coordinates' error.
+        source: dic::DicError,
     },
 }
 
@@ -529,6 +542,7 @@ enum Method {
     Lbfgs(lbfgs::Lbfgs),
     Bfgs(Box<bfgs::Bfgs>),
     Fire(fire::Fire),
+    Internal(Box<internal::Internal>),
 }
 
 impl Method {
@@ -537,6 +551,9 @@ impl Method {
             OptimizerKind::Lbfgs => Method::Lbfgs(lbfgs::Lbfgs::new(options, dimension)),
             OptimizerKind::Bfgs => Method::Bfgs(Box::new(bfgs::Bfgs::new(options, dimension))),
             OptimizerKind::Fire => Method::Fire(fire::Fire::new(options, dimension)),
+            OptimizerKind::Internal => {
+                Method::Internal(Box::new(internal::Internal::new(options, dimension)))
+            }
         }
     }
 
@@ -546,6 +563,7 @@ impl Method {
             Method::Lbfgs(method) => method.step(objective, point),
             Method::Bfgs(method) => method.step(objective, point),
             Method::Fire(method) => method.step(objective, point),
+            Method::Internal(method) => method.step(objective, point),
         }
     }
 }

@@ -435,6 +435,7 @@ proptest! {
             Just(OptimizerKind::Lbfgs),
             Just(OptimizerKind::Bfgs),
             Just(OptimizerKind::Fire),
+            Just(OptimizerKind::Internal),
         ],
     ) {
         let model = bowl(n);

@@ -1,0 +1,673 @@
+//! Quasi-Newton relaxation in complete delocalized internal coordinates
+//! (TRIC-like CDICs), after geomeTRIC (Wang & Song, J. Chem. Phys. 144,
+//! 214108 (2016)).
+//!
+//! **Coordinates.** The free atoms of elements that form covalent molecules
+//! (H, B, C, N, O, F, Si, P, S, Cl, As, Se, Br, Te, I) are split into
+//! fragments over their covalent bonds; each fragment of two or more atoms
+//! is a CDIC subsystem (3 translations, its rotations, its DICs), so one or
+//! several molecules, also over a slab, are described by their internal
+//! motions plus their rigid motions. Every other free atom (metals, noble
+//! gases: Lennard-Jones clusters and metal slabs have no covalent bonds to
+//! build internals from) keeps its Cartesian x, y, z. The set is complete:
+//! exactly 3 coordinates per free atom, so B̃ restricted to the free atoms'
+//! columns is square and invertible, and fixed atoms have no coordinate at
+//! all. A cluster of metal or noble-gas atoms alone is thus relaxed in
+//! Cartesian coordinates by the same trust-radius quasi-Newton method.
+//!
+//! **Model Hessian.** geomeTRIC's diagonal guess in the primitives
+//! (Schlegel's bond rule A/(r − B)³ with r in bohr, 0.160/0.250 Eₕ/rad² for
+//! bends, 0.023 for torsions, 0.045 for out-of-plane angles), taken to the
+//! DICs as Uᵀ H U; 0.05 Eₕ/bohr² for translations, the same times the
+//! fragment's mean squared radius for its rotations (rad); `alpha` for
+//! Cartesian atoms (ASE's 70 eV/Å²).
+//!
+//! **Step.** g_q = (B̃ᵀ)⁻¹ g_x; Newton step in q (|eigenvalues| of the
+//! Hessian, so that a negative curvature still steps downhill), shifted
+//! when its first-order Cartesian image B̃⁻¹ Δq moves the free atoms by more
+//! than the trust radius (root-mean-square over free atoms); the step is
+//! back-transformed iteratively (`dic`). The energy change against the
+//! quadratic prediction sets the trust radius (geomeTRIC's rule: grow by √2
+//! above 0.75, halve below 0.25, reject below −1 while the trust radius is
+//! above its minimum) and the BFGS update works on the coordinate
+//! displacement and gradient change.
+//!
+//! **Robustness.** The coordinates are rebuilt (the Hessian carried over
+//! as (B̃ B̃′⁻¹)ᵀ H (B̃ B̃′⁻¹)) when the covalent bonds change, when B̃ turns
+//! singular, or when a back-transformation fails; when the rebuilt
+//! coordinates fail too, the step is taken as its first-order Cartesian
+//! image instead of stopping.
+
+use atoms::Structure;
+use dic::{BlockKind, CoordinateSystem, DicError, DicOptions, generalized_inverse};
+use faer::{Mat, Side};
+use internals::{Connectivity, Geometry, Kind, PrimitiveSet};
+
+use super::{Objective, Point, RelaxError, RelaxOptions};
+
+/// Hartree in eV.
+const HARTREE: f64 = 27.211_386_245_988;
+/// Bohr in Å.
+const BOHR: f64 = 0.529_177_210_903;
+/// Starting trust radius (Å, root-mean-square displacement of the free atoms).
+const TRUST_START: f64 = 0.1;
+/// Largest trust radius (Å).
+const TRUST_MAX: f64 = 0.3;
+/// Smallest trust radius (Å): steps are no longer rejected below it.
+const TRUST_MIN: f64 = 1.2e-3;
+/// Curvature of a rigid translation (eV/Å²): geomeTRIC's 0.05 Eₕ/bohr².
+const RIGID_CURVATURE: f64 = 0.05 * HARTREE / (BOHR * BOHR);
+/// Smallest |eigenvalue| of the Hessian used in a step (eV per coordinate unit²).
+const CURVATURE_FLOOR: f64 = 1e-3;
+
+/// `true` for elements that form covalent molecules (non-metals and metalloids without the noble gases).
+fn molecular_element(number: u8) -> bool {
+    matches!(
+        number,
+        1 | 5 | 6 | 7 | 8 | 9 | 14 | 15 | 16 | 17 | 33 | 34 | 35 | 52 | 53
+    )
+}
+
+/// A complete coordinate system of the free atoms and what it was built from.
+struct Coordinates {
+    system: CoordinateSystem,
+    /// Covalent bonds (i < j) among the molecular free atoms when built.
+    bonds: Vec<[usize; 2]>,
+}
+
+/// Fragments (atom lists) and bonds (i < j) of the molecular free atoms.
+type Fragments = (Vec<Vec<usize>>, Vec<[usize; 2]>);
+
+/// The covalent fragments (two atoms or more) of the molecular free atoms, and their bonds.
+fn molecular_fragments(structure: &Structure, options: &DicOptions) -> Result<Fragments, DicError> {
+    let molecular: Vec<usize> = structure
+        .free_indices()
+        .into_iter()
+        .filter(|&a| molecular_element(structure.numbers[a]))
+        .collect();
+    if molecular.len() < 2 {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let internals = internals::Options {
+        atoms: Some(molecular),
+        join_fragments: false,
+        ..options.internals.clone()
+    };
+    let connectivity = Connectivity::build(structure, &internals)?;
+    let fragments = connectivity
+        .fragments()
+        .iter()
+        .filter(|f| f.len() >= 2)
+        .cloned()
+        .collect();
+    let mut bonds = connectivity.bond_pairs();
+    bonds.sort_unstable();
+    bonds.dedup();
+    Ok((fragments, bonds))
+}
+
+impl Coordinates {
+    /// CDICs of the molecular fragments of `structure`, Cartesian for the other free atoms.
+    ///
+    /// A fragment whose coordinates cannot be built (incomplete DICs, a
+    /// degenerate primitive) keeps Cartesian coordinates instead.
+    fn build(structure: &Structure, options: &DicOptions) -> Result<Self, DicError> {
+        // Without a connectivity every free atom keeps Cartesian coordinates.
+        let (mut subsystems, bonds) = molecular_fragments(structure, options).unwrap_or_default();
+        loop {
+            match CoordinateSystem::cdic(structure, &subsystems, options) {
+                Ok(system) => return Ok(Self { system, bonds }),
+                Err(DicError::SubsystemIncomplete { subsystem, .. })
+                    if subsystem < subsystems.len() =>
+                {
+                    subsystems.remove(subsystem);
+                }
+                Err(_) if !subsystems.is_empty() => {
+                    // Find the fragment that fails on its own; drop it.
+                    let bad = (0..subsystems.len()).find(|&s| {
+                        CoordinateSystem::cdic(structure, &subsystems[s..=s], options).is_err()
+                    });
+                    match bad {
+                        Some(s) => {
+                            subsystems.remove(s);
+                        }
+                        None => subsystems.clear(),
+                    }
+                }
+                Err(error) => return Err(error),
+            }
+        }
+    }
+
+    /// `true` when the covalent bonds of the molecular free atoms of `structure` differ from those at build time.
+    fn bonds_changed(&self, structure: &Structure, options: &DicOptions) -> bool {
+        match molecular_fragments(structure, options) {
+            Ok((_, bonds)) => bonds != self.bonds,
+            Err(_) => true,
+        }
+    }
+
+    /// B̃ at `structure` restricted to the free atoms' columns (coordinates × 3 free atoms).
+    fn free_b(&self, structure: &Structure, free: &[usize]) -> Result<Mat<f64>, DicError> {
+        let full = self.system.wilson_b(structure)?;
+        Ok(Mat::from_fn(full.nrows(), 3 * free.len(), |r, c| {
+            full[(r, 3 * free[c / 3] + c % 3)]
+        }))
+    }
+}
+
+/// geomeTRIC's diagonal model curvature of each primitive (eV/Å² for
+/// stretches, eV/rad² for angles) at `structure`.
+fn primitive_curvatures(set: &PrimitiveSet, structure: &Structure) -> Result<Vec<f64>, DicError> {
+    let geometry = Geometry::of(structure);
+    let row_of = |z: u8| -> u8 {
+        if z <= 2 {
+            1
+        } else if z <= 10 {
+            2
+        } else {
+            3
+        }
+    };
+    let mut k = Vec::with_capacity(set.len());
+    for p in set.primitives() {
+        let atoms = p.atoms();
+        let z: Vec<u8> = atoms.iter().map(|&a| structure.numbers[a]).collect();
+        k.push(match p.kind() {
+            Kind::Stretch => {
+                let r = p.value(&geometry)?;
+                let (r1, r2) = (row_of(z[0].min(z[1])), row_of(z[0].max(z[1])));
+                let b = match (r1, r2) {
+                    (1, 1) => -0.244,
+                    (1, 2) => 0.352,
+                    (1, _) => 0.660,
+                    (2, 2) => 1.085,
+                    (2, _) => 1.522,
+                    _ => 2.068,
+                };
+                let covalent = structure.element(atoms[0]).covalent_radius
+                    + structure.element(atoms[1]).covalent_radius;
+                if r < 1.2 * covalent {
+                    // A bond compressed to r − B < 0.5 bohr would get an absurd stiffness.
+                    1.734 / (r / BOHR - b).max(0.5).powi(3) * HARTREE / (BOHR * BOHR)
+                } else {
+                    0.1 * HARTREE / (BOHR * BOHR)
+                }
+            }
+            Kind::Bend | Kind::LinearBend => {
+                let hydrogen = z.iter().take(3).any(|&z| z <= 2);
+                (if hydrogen { 0.160 } else { 0.250 }) * HARTREE
+            }
+            Kind::Torsion => 0.023 * HARTREE,
+            Kind::OutOfPlane => 0.045 * HARTREE,
+        });
+    }
+    Ok(k)
+}
+
+/// The model Hessian of `system` at `structure` (see the module documentation).
+fn model_hessian(
+    system: &CoordinateSystem,
+    structure: &Structure,
+    alpha: f64,
+) -> Result<Mat<f64>, DicError> {
+    let n = system.len();
+    let mut h = Mat::<f64>::zeros(n, n);
+    for (b, block) in system.blocks().iter().enumerate() {
+        let range = system.block_range(b);
+        if block.kind() == BlockKind::Cartesian {
+            for i in range {
+                h[(i, i)] = alpha;
+            }
+            continue;
+        }
+        let mut at = range.start;
+        for _ in 0..block.n_translations() {
+            h[(at, at)] = RIGID_CURVATURE;
+            at += 1;
+        }
+        if block.n_rotations() > 0 {
+            // A rotation by θ moves the atoms by about r θ: the translation's
+            // curvature times the mean squared distance from the centroid.
+            let offsets = block.dic().map(|d| d.offsets());
+            let whole: Vec<[f64; 3]> = block
+                .atoms()
+                .iter()
+                .enumerate()
+                .map(|(l, &a)| {
+                    let p = structure.positions[a];
+                    let o = offsets.and_then(|o| o.get(l)).copied().unwrap_or([0.0; 3]);
+                    [p[0] + o[0], p[1] + o[1], p[2] + o[2]]
+                })
+                .collect();
+            let count = whole.len().max(1) as f64;
+            let mut centre = [0.0; 3];
+            for p in &whole {
+                for c in 0..3 {
+                    centre[c] += p[c] / count;
+                }
+            }
+            let spread = whole
+                .iter()
+                .map(|p| (0..3).map(|c| (p[c] - centre[c]).powi(2)).sum::<f64>())
+                .sum::<f64>()
+                / count;
+            for _ in 0..block.n_rotations() {
+                h[(at, at)] = RIGID_CURVATURE * spread.max(0.25);
+                at += 1;
+            }
+        }
+        if let Some(dic) = block.dic() {
+            let k = primitive_curvatures(dic.primitives(), structure)?;
+            let u = dic.vectors();
+            let size = dic.len();
+            for i in 0..size {
+                for j in 0..=i {
+                    let mut sum = 0.0;
+                    for (r, kr) in k.iter().enumerate() {
+                        sum += u[(r, i)] * kr * u[(r, j)];
+                    }
+                    h[(at + i, at + j)] = sum;
+                    h[(at + j, at + i)] = sum;
+                }
+            }
+        }
+    }
+    Ok(h)
+}
+
+/// The coordinates and quasi-Newton state at the current (accepted) point.
+struct State {
+    coordinates: Coordinates,
+    /// The current structure (free atoms at the current point).
+    structure: Structure,
+    /// Hessian in the coordinates (eV per coordinate unit²).
+    hessian: Mat<f64>,
+    /// B̃⁻¹ at the current structure: free Cartesian components × coordinates.
+    inverse: Mat<f64>,
+    /// Gradient in the coordinates (eV per Å or rad).
+    gradient: Vec<f64>,
+}
+
+/// y = A x for a dense matrix and a slice.
+fn mul(a: &Mat<f64>, x: &[f64]) -> Vec<f64> {
+    let mut y = vec![0.0; a.nrows()];
+    for (j, &xj) in x.iter().enumerate() {
+        if xj != 0.0 {
+            for (yi, aij) in y.iter_mut().zip(a.col_as_slice(j)) {
+                *yi += aij * xj;
+            }
+        }
+    }
+    y
+}
+
+/// y = Aᵀ x.
+fn mul_transposed(a: &Mat<f64>, x: &[f64]) -> Vec<f64> {
+    (0..a.ncols())
+        .map(|j| super::dot(a.col_as_slice(j), x))
+        .collect()
+}
+
+/// Root-mean-square per-atom norm of a Cartesian step over its atoms.
+fn rms(dx: &[f64]) -> f64 {
+    let atoms = (dx.len() / 3).max(1) as f64;
+    (super::dot(dx, dx) / atoms).sqrt()
+}
+
+impl State {
+    /// Coordinates, model Hessian and gradient at `structure` with Cartesian gradient `gx`.
+    fn new(
+        structure: &Structure,
+        free: &[usize],
+        gx: &[f64],
+        options: &RelaxOptions,
+        dic_options: &DicOptions,
+    ) -> Result<Self, DicError> {
+        let coordinates = Coordinates::build(structure, dic_options)?;
+        let (coordinates, inverse) = Self::invertible(coordinates, structure, free, dic_options)?;
+        let hessian = model_hessian(&coordinates.system, structure, options.alpha)?;
+        let gradient = mul_transposed(&inverse, gx);
+        Ok(Self {
+            coordinates,
+            structure: structure.clone(),
+            hessian,
+            inverse,
+            gradient,
+        })
+    }
+
+    /// `coordinates` with B̃⁻¹ at `structure`; Cartesian coordinates when B̃ is singular there.
+    fn invertible(
+        coordinates: Coordinates,
+        structure: &Structure,
+        free: &[usize],
+        dic_options: &DicOptions,
+    ) -> Result<(Coordinates, Mat<f64>), DicError> {
+        let attempt = coordinates
+            .free_b(structure, free)
+            .and_then(|b| check_square(&b).and_then(|()| generalized_inverse(b.as_ref())));
+        match attempt {
+            Ok(inverse) => Ok((coordinates, inverse)),
+            Err(_) => {
+                let cartesian = Coordinates {
+                    system: CoordinateSystem::cdic(structure, &[], dic_options)?,
+                    bonds: coordinates.bonds,
+                };
+                let b = cartesian.free_b(structure, free)?;
+                let inverse = generalized_inverse(b.as_ref())?;
+                Ok((cartesian, inverse))
+            }
+        }
+    }
+
+    /// New coordinates at the current structure, the Hessian carried over.
+    fn rebuild(
+        &mut self,
+        free: &[usize],
+        gx: &[f64],
+        options: &RelaxOptions,
+        dic_options: &DicOptions,
+    ) -> Result<(), DicError> {
+        let old_b = self.coordinates.free_b(&self.structure, free);
+        let coordinates = Coordinates::build(&self.structure, dic_options)?;
+        let (coordinates, inverse) =
+            Self::invertible(coordinates, &self.structure, free, dic_options)?;
+        // dq_old = B̃_old B̃_new⁻¹ dq_new, so H_new = Mᵀ H_old M with M = B̃_old B̃_new⁻¹.
+        let hessian = match old_b {
+            Ok(b) if b.ncols() == inverse.nrows() => {
+                let m = &b * &inverse;
+                m.transpose() * &self.hessian * &m
+            }
+            _ => model_hessian(&coordinates.system, &self.structure, options.alpha)?,
+        };
+        self.gradient = mul_transposed(&inverse, gx);
+        self.coordinates = coordinates;
+        self.inverse = inverse;
+        self.hessian = hessian;
+        Ok(())
+    }
+
+    /// The Newton step in the coordinates whose first-order Cartesian image
+    /// stays within `trust` (root-mean-square over free atoms, Å).
+    fn step(&self, trust: f64) -> Option<Vec<f64>> {
+        let n = self.gradient.len();
+        if n == 0 {
+            return None;
+        }
+        let evd = self.hessian.self_adjoint_eigen(Side::Lower).ok()?;
+        let s = evd.S().column_vector();
+        let v = evd.U().to_owned();
+        let curvature: Vec<f64> = (0..n).map(|i| s[i].abs().max(CURVATURE_FLOOR)).collect();
+        let projected: Vec<f64> = (0..n)
+            .map(|i| super::dot(v.col_as_slice(i), &self.gradient))
+            .collect();
+        let at = |shift: f64| -> Vec<f64> {
+            let mut dq = vec![0.0; n];
+            for i in 0..n {
+                let c = -projected[i] / (curvature[i] + shift);
+                for (d, vi) in dq.iter_mut().zip(v.col_as_slice(i)) {
+                    *d += c * vi;
+                }
+            }
+            dq
+        };
+        let length = |dq: &[f64]| rms(&mul(&self.inverse, dq));
+        let newton = at(0.0);
+        if length(&newton) <= trust {
+            return newton.iter().all(|x| x.is_finite()).then_some(newton);
+        }
+        // A level shift μ ≥ 0 shortens the step monotonically; bracket it, then bisect.
+        let (mut low, mut high) = (0.0, curvature.iter().copied().fold(1.0, f64::max));
+        for _ in 0..60 {
+            if length(&at(high)) <= trust {
+                break;
+            }
+            low = high;
+            high *= 4.0;
+        }
+        let mut dq = at(high);
+        for _ in 0..60 {
+            let middle = 0.5 * (low + high);
+            let trial = at(middle);
+            let l = length(&trial);
+            if l > trust {
+                low = middle;
+            } else {
+                high = middle;
+                dq = trial;
+                if l > 0.99 * trust {
+                    break;
+                }
+            }
+        }
+        dq.iter().all(|x| x.is_finite()).then_some(dq)
+    }
+
+    /// ΔE = gᵀ Δq + ½ Δqᵀ H Δq.
+    fn predicted(&self, dq: &[f64]) -> f64 {
+        let hd = mul(&self.hessian, dq);
+        super::dot(&self.gradient, dq) + 0.5 * super::dot(dq, &hd)
+    }
+
+    /// The structure at the first-order Cartesian image of `dq`.
+    fn linear(&self, dq: &[f64], free: &[usize]) -> Structure {
+        let dx = mul(&self.inverse, dq);
+        let mut out = self.structure.clone();
+        for (k, &a) in free.iter().enumerate() {
+            for c in 0..3 {
+                out.positions[a][c] += dx[3 * k + c];
+            }
+        }
+        out
+    }
+
+    /// Move to `structure` with Cartesian gradient `gx`, reached by the coordinate step `s`.
+    fn accept(
+        &mut self,
+        structure: Structure,
+        gx: &[f64],
+        s: &[f64],
+        free: &[usize],
+        options: &RelaxOptions,
+        dic_options: &DicOptions,
+    ) -> Result<(), DicError> {
+        self.structure = structure;
+        let inverse = self
+            .coordinates
+            .free_b(&self.structure, free)
+            .and_then(|b| generalized_inverse(b.as_ref()));
+        match inverse {
+            Ok(inverse) => {
+                let gradient = mul_transposed(&inverse, gx);
+                let y: Vec<f64> = gradient
+                    .iter()
+                    .zip(&self.gradient)
+                    .map(|(a, b)| a - b)
+                    .collect();
+                bfgs_update(&mut self.hessian, s, &y);
+                self.inverse = inverse;
+                self.gradient = gradient;
+                if self.coordinates.bonds_changed(&self.structure, dic_options) {
+                    self.rebuild(free, gx, options, dic_options)?;
+                }
+                Ok(())
+            }
+            // B̃ turned singular: the coordinates no longer describe the structure.
+            Err(_) => self.rebuild(free, gx, options, dic_options),
+        }
+    }
+}
+
+/// B̃ must be square: one coordinate per free Cartesian component.
+fn check_square(b: &Mat<f64>) -> Result<(), DicError> {
+    if b.nrows() == b.ncols() {
+        Ok(())
+    } else {
+        Err(DicError::Length {
+            what: "complete coordinates",
+            expected: b.ncols(),
+            found: b.nrows(),
+        })
+    }
+}
+
+/// H ← H + y yᵀ/(yᵀs) − (Hs)(Hs)ᵀ/(sᵀHs), skipped unless yᵀs > 0 (which keeps H positive definite).
+fn bfgs_update(hessian: &mut Mat<f64>, s: &[f64], y: &[f64]) {
+    let ys = super::dot(y, s);
+    let hs = mul(hessian, s);
+    let shs = super::dot(s, &hs);
+    let scale = super::dot(s, s).sqrt() * super::dot(y, y).sqrt();
+    if !(ys > 1e-12 * scale && shs > 0.0 && ys.is_finite() && shs.is_finite()) {
+        return;
+    }
+    let n = s.len();
+    for j in 0..n {
+        let (yj, hsj) = (y[j] / ys, hs[j] / shs);
+        let column = hessian.col_as_slice_mut(j);
+        for i in 0..n {
+            column[i] += y[i] * yj - hs[i] * hsj;
+        }
+    }
+}
+
+/// The internal-coordinate optimizer's state across steps.
+pub(super) struct Internal {
+    options: RelaxOptions,
+    dic: DicOptions,
+    trust: f64,
+    state: Option<State>,
+    trial: Point,
+}
+
+impl Internal {
+    pub(super) fn new(options: &RelaxOptions, n: usize) -> Self {
+        Self {
+            options: options.clone(),
+            dic: DicOptions::default(),
+            trust: TRUST_START,
+            state: None,
+            trial: Point {
+                x: vec![0.0; n],
+                gradient: vec![0.0; n],
+                energy: 0.0,
+            },
+        }
+    }
+
+    pub(super) fn step(
+        &mut self,
+        objective: &mut Objective<'_>,
+        point: &mut Point,
+    ) -> Result<(), RelaxError> {
+        let coordinates_error =
+            |step: usize| move |source: DicError| RelaxError::Coordinates { step, source };
+        let step_index = objective.step;
+        let free = objective.free.clone();
+        let state = match &mut self.state {
+            Some(state) => state,
+            None => {
+                // The objective's structure is the current point (its last evaluation).
+                let state = State::new(
+                    &objective.structure,
+                    &free,
+                    &point.gradient,
+                    &self.options,
+                    &self.dic,
+                )
+                .map_err(coordinates_error(step_index))?;
+                self.state.insert(state)
+            }
+        };
+        let mut rebuilt = false;
+        loop {
+            let Some(dq) = state.step(self.trust) else {
+                // No usable Newton step (a broken Hessian): start again from the model.
+                state
+                    .rebuild(&free, &point.gradient, &self.options, &self.dic)
+                    .map_err(coordinates_error(step_index))?;
+                state.hessian = model_hessian(
+                    &state.coordinates.system,
+                    &state.structure,
+                    self.options.alpha,
+                )
+                .map_err(coordinates_error(step_index))?;
+                if rebuilt {
+                    return Err(RelaxError::SingularHessian { step: step_index });
+                }
+                rebuilt = true;
+                continue;
+            };
+            let predicted = state.predicted(&dq);
+            let (trial_structure, exact) = match state
+                .coordinates
+                .system
+                .back_transform(&state.structure, &dq)
+            {
+                Ok(done) => (done.structure, true),
+                Err(_) if !rebuilt => {
+                    state
+                        .rebuild(&free, &point.gradient, &self.options, &self.dic)
+                        .map_err(coordinates_error(step_index))?;
+                    rebuilt = true;
+                    continue;
+                }
+                Err(_) => (state.linear(&dq, &free), false),
+            };
+            for (k, &a) in free.iter().enumerate() {
+                self.trial.x[3 * k..3 * k + 3].copy_from_slice(&trial_structure.positions[a]);
+            }
+            self.trial.energy = objective.evaluate(&self.trial.x, &mut self.trial.gradient)?;
+            let change = self.trial.energy - point.energy;
+            let quality = if predicted < 0.0 {
+                change / predicted
+            } else if change <= 0.0 {
+                1.0
+            } else {
+                -f64::INFINITY
+            };
+            let moved: Vec<f64> = self
+                .trial
+                .x
+                .iter()
+                .zip(&point.x)
+                .map(|(a, b)| a - b)
+                .collect();
+            let length = rms(&moved);
+            if quality < -1.0 && self.trust > TRUST_MIN && length > 1.2 * TRUST_MIN {
+                // Rejected: the energy rose by more than the predicted fall.
+                self.trust = (self.trust.min(length) / 2.0).max(TRUST_MIN);
+                continue;
+            }
+            if quality > 0.75 {
+                self.trust = (self.trust * std::f64::consts::SQRT_2).min(TRUST_MAX);
+            } else if quality < 0.25 {
+                self.trust = (self.trust.min(length) / 2.0).max(TRUST_MIN);
+            }
+            let s = if exact {
+                dq
+            } else {
+                // The coordinate step actually made (the map is not exact to first order).
+                match (
+                    state.coordinates.system.values(&trial_structure),
+                    state.coordinates.system.values(&state.structure),
+                ) {
+                    (Ok(new), Ok(old)) => new.iter().zip(&old).map(|(a, b)| a - b).collect(),
+                    _ => vec![0.0; dq.len()],
+                }
+            };
+            state
+                .accept(
+                    trial_structure,
+                    &self.trial.gradient,
+                    &s,
+                    &free,
+                    &self.options,
+                    &self.dic,
+                )
+                .map_err(coordinates_error(step_index))?;
+            std::mem::swap(point, &mut self.trial);
+            return Ok(());
+        }
+    }
+}
