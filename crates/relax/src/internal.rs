@@ -671,3 +671,98 @@ impl Internal {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use potentials::{Potential, Valence};
+    use proptest::prelude::*;
+
+    fn ethane_over_a_fixed_atom() -> Structure {
+        // Ethane and one fixed oxygen atom below it: a molecule (one CDIC
+        // subsystem with translations and rotations) next to a fixed atom
+        // that moves the energy minimum off rigid-motion invariance.
+        let mut s = Structure::new(
+            vec![6, 6, 1, 1, 1, 1, 1, 1, 8],
+            vec![
+                [0.0, 0.0, 0.765],
+                [0.0, 0.0, -0.765],
+                [1.018, 0.0, 1.16],
+                [-0.509, 0.882, 1.16],
+                [-0.509, -0.882, 1.16],
+                [-1.018, 0.0, -1.16],
+                [0.509, -0.882, -1.16],
+                [0.509, 0.882, -1.16],
+                [0.0, 0.0, -3.8],
+            ],
+        );
+        s.fixed[8] = true;
+        s
+    }
+
+    fn energy_gradient(model: &dyn Potential, s: &Structure, free: &[usize]) -> (f64, Vec<f64>) {
+        let mut forces = vec![[0.0; 3]; s.len()];
+        let e = model.energy_forces(s, &mut forces).expect("energy");
+        let g = free.iter().flat_map(|&a| forces[a].map(|f| -f)).collect();
+        (e, g)
+    }
+
+    #[test]
+    fn coordinates_are_complete_and_the_model_hessian_positive_definite() {
+        let s = ethane_over_a_fixed_atom();
+        let free = s.free_indices();
+        let model = Valence::new(&s).expect("valence");
+        let (_, g) = energy_gradient(&model, &s, &free);
+        let state = State::new(
+            &s,
+            &free,
+            &g,
+            &RelaxOptions::default(),
+            &DicOptions::default(),
+        )
+        .expect("state");
+        let counts = state.coordinates.system.counts();
+        // Ethane is one subsystem; the fixed oxygen has no coordinate.
+        assert_eq!((counts.translations, counts.rotations), (3, 3));
+        assert_eq!(counts.internal, 3 * 8 - 6);
+        assert_eq!(counts.cartesian, 0);
+        let evd = state.hessian.self_adjoint_eigen(Side::Lower).expect("evd");
+        let s = evd.S().column_vector();
+        assert!((0..s.nrows()).all(|i| s[i] > 0.0));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// g_q = (B̃ᵀ)⁻¹ g_x is the derivative of the energy along each
+        /// coordinate: central differences of E at back-transformed
+        /// displacements ± h δ agree with g_q · δ.
+        #[test]
+        fn coordinate_gradient_matches_finite_differences(
+            direction in proptest::collection::vec(-1.0f64..1.0, 24),
+            rattle in proptest::collection::vec(-0.1f64..0.1, 27),
+        ) {
+            let mut s = ethane_over_a_fixed_atom();
+            for a in 0..8 {
+                for c in 0..3 {
+                    s.positions[a][c] += rattle[3 * a + c];
+                }
+            }
+            let free = s.free_indices();
+            let model = Valence::new(&ethane_over_a_fixed_atom()).expect("valence");
+            let (_, g) = energy_gradient(&model, &s, &free);
+            let state = State::new(&s, &free, &g, &RelaxOptions::default(), &DicOptions::default())
+                .expect("state");
+            let h = 1e-5;
+            let energy_at = |sign: f64| {
+                let step: Vec<f64> = direction.iter().map(|d| sign * h * d).collect();
+                let moved = state.coordinates.system.back_transform(&s, &step).expect("back-transform");
+                energy_gradient(&model, &moved.structure, &free).0
+            };
+            let numeric = (energy_at(1.0) - energy_at(-1.0)) / (2.0 * h);
+            let analytic = super::super::dot(&state.gradient, &direction);
+            let scale = analytic.abs().max(1e-2);
+            prop_assert!((numeric - analytic).abs() < 1e-5 * scale.max(1.0), "{numeric} vs {analytic}");
+        }
+    }
+}
