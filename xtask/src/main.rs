@@ -16,6 +16,7 @@ mod neighbours;
 mod paper;
 mod potentials;
 mod relax;
+mod relax_trials;
 mod search;
 mod valence;
 mod xtb;

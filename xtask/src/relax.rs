@@ -1,6 +1,8 @@
 //! Full EMT relaxations of a rattled Au55 icosahedron and a rattled Ag(111)
-//! slab: curvhop's L-BFGS, BFGS and FIRE against ASE's BFGS and FIRE from the
-//! same start (written to a file that both read).
+//! slab: curvhop's L-BFGS, BFGS, FIRE and internal-coordinate optimizer
+//! against ASE's BFGS and FIRE from the same start (written to a file that
+//! both read); then the relaxations of basin-hopping trial structures
+//! ([`crate::relax_trials`]).
 
 use anyhow::{Context, Result, ensure};
 use atoms::{Cell, Structure};
@@ -263,5 +265,6 @@ pub fn run() -> Result<Vec<Row>> {
             });
         }
     }
+    rows.extend(crate::relax_trials::run()?);
     Ok(rows)
 }
