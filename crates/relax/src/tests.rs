@@ -489,6 +489,7 @@ proptest! {
             Just(OptimizerKind::Lbfgs),
             Just(OptimizerKind::Bfgs),
             Just(OptimizerKind::Fire),
+            Just(OptimizerKind::Internal),
         ],
     ) {
         let model = bowl(n);
