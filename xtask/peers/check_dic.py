@@ -22,7 +22,7 @@ CDIC moves that keep every bond and never move a fixed atom (compared
 exactly, as floats read back from the files).
 
 Run by hand (needs rdkit and numpy in the Python):
-    cargo build --release -p cli
+    cargo build --release -p curvhop-cli
     python xtask/peers/check_dic.py target/release/curvhop
 Prints one line per case and exits non-zero on any failure.
 """

@@ -128,7 +128,7 @@ def main():
     parser.add_argument("--keep", help="write the structures into this directory and keep them")
     args = parser.parse_args()
     if not os.path.exists(args.curvhop):
-        sys.exit(f"{args.curvhop} not found: build it with `cargo build --release -p cli`")
+        sys.exit(f"{args.curvhop} not found: build it with `cargo build --release -p curvhop-cli`")
     rng = np.random.default_rng(args.seed)
     directory = args.keep or tempfile.mkdtemp(prefix="curvhop-check-emt-")
     os.makedirs(directory, exist_ok=True)

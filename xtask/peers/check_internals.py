@@ -15,7 +15,7 @@ seeded) so that values away from equilibrium — linear bends that are not 0,
 slightly non-planar centres — are compared too.
 
 Run by hand (needs rdkit, ase and numpy in the Python):
-    cargo build --release -p cli
+    cargo build --release -p curvhop-cli
     python xtask/peers/check_internals.py target/release/curvhop
 Prints one line per molecule and exits non-zero on any disagreement.
 """

@@ -36,7 +36,7 @@ structure, never to a stored one, so the run makes the same steps and stores
 every relaxation; the recount of that run is the number of distinct minima
 the original run visited.
 
-    cargo build --release -p cli
+    cargo build --release -p curvhop-cli
     target/peers-venv/bin/python xtask/peers/check_minima.py \
         target/release/curvhop RUN_DIR CONFIG.toml
 """

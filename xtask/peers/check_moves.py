@@ -14,7 +14,7 @@ needed a redraw, how many were shortened, the largest bond drift and the
 median largest Cartesian component.
 
 Run by hand (needs rdkit and numpy in the Python):
-    cargo build --release -p cli
+    cargo build --release -p curvhop-cli
     python xtask/peers/check_moves.py target/release/curvhop [--seeds 20]
 Exits non-zero on any failure.
 """

@@ -1,6 +1,6 @@
 """Check `curvhop energy --potential xtb:…` against the xtb program on fresh molecules.
 
-Usage (needs RDKit and ASE, and curvhop built, e.g. `cargo build -p cli`):
+Usage (needs RDKit and ASE, and curvhop built, e.g. `cargo build -p curvhop-cli`):
 
     python xtask/peers/check_xtb.py [--curvhop PATH] [--seed N] [SMILES ...]
 

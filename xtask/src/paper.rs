@@ -963,12 +963,12 @@ pub fn run(args: &[String]) -> Result<()> {
     let began = Instant::now();
     let root = project_root();
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args(["build", "--release", "--quiet", "-p", "cli"])
+        .args(["build", "--release", "--quiet", "-p", "curvhop-cli"])
         .current_dir(&root)
         .status()
         .context("building curvhop")?;
     if !status.success() {
-        bail!("cargo build --release -p cli failed");
+        bail!("cargo build --release -p curvhop-cli failed");
     }
     let curvhop = root.join("target").join("release").join("curvhop");
     let runs_root = root

@@ -12,7 +12,7 @@
 //! The cost of isolation: the same frames through libxtb in this process
 //! and through a worker process of the curvhop program
 //! (`potentials::worker`, what `isolate = true` runs; the program is built
-//! with `cargo build --release -p cli` first), by wall clock and by CPU
+//! with `cargo build --release -p curvhop-cli` first), by wall clock and by CPU
 //! time (this process's plus the worker's), as medians over rounds that
 //! alternate the two, so that the shared machine's changing load falls on
 //! both alike. Their energies must agree to 1e-6 Hartree, or the group fails.
@@ -153,14 +153,14 @@ fn curvhop_program() -> Result<std::path::PathBuf> {
             "--release",
             "--quiet",
             "-p",
-            "cli",
+            "curvhop-cli",
             "--bin",
             "curvhop",
         ])
         .current_dir(project_root())
         .status()
-        .context("running cargo build --release -p cli")?;
-    ensure!(status.success(), "cargo build --release -p cli failed");
+        .context("running cargo build --release -p curvhop-cli")?;
+    ensure!(status.success(), "cargo build --release -p curvhop-cli failed");
     Ok(project_root()
         .join("target")
         .join("release")

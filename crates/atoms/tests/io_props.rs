@@ -552,7 +552,7 @@ sys.exit(1 if failures or not files else 0)
 "#;
 
 /// ASE reads what curvhop writes, value for value. Needs Python with ASE:
-/// `CURVHOP_PEER_PYTHON=/path/to/python cargo test -p atoms --test io_props -- --ignored`.
+/// `CURVHOP_PEER_PYTHON=/path/to/python cargo test -p curvhop-atoms --test io_props -- --ignored`.
 #[test]
 #[ignore = "needs Python with ASE; set CURVHOP_PEER_PYTHON"]
 fn ase_reads_what_we_write() -> Result<(), Box<dyn std::error::Error>> {

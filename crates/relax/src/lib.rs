@@ -1,5 +1,6 @@
-//! Local relaxation: L-BFGS (default), ASE's BFGS and FIRE, converging on
-//! ASE's criterion (largest per-atom force norm over free atoms below `fmax`).
+//! Local relaxation: L-BFGS (default), ASE's BFGS and FIRE, and a
+//! quasi-Newton optimizer in (C)DICs (`internal`), converging on ASE's
+//! criterion (largest per-atom force norm over free atoms below `fmax`).
 //!
 //! The optimizers work on the free atoms' coordinates only, so atoms marked
 //! fixed in [`Structure::fixed`] never move: their positions are never
