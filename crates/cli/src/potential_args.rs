@@ -11,7 +11,7 @@ use search::config::ModelTables;
 /// How to choose the energy model (flatten into a subcommand's `Args`).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct PotentialArgs {
-    /// Energy model: lj, morse, emt, valence, xtb[:gfnff|gfn2|gfn1|gfn0] (the xtb library; gfn2 by default) or ipi:unix:NAME|ipi:tcp:[HOST:]PORT (curvhop as an i-PI server; the engine connects as a client) (composite: use --config) [default: emt when it has parameters for every element].
+    /// Energy model: lj, morse, emt, valence, xtb[:gfnff|gfn2|gfn1|gfn0] (the xtb library; gfn2 by default) or ipi:unix:NAME, ipi:tcp:PORT or ipi:tcp:HOST:PORT (curvhop as an i-PI server; the engine connects as a client) (composite: use --config) [default: emt when it has parameters for every element].
     #[arg(long, value_name = "SPEC", conflicts_with = "config")]
     pub potential: Option<String>,
     /// Take the model from the `[potential]` table of this TOML config file (e.g. kind = "composite" with [[potential.parts]]).
