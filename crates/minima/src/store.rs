@@ -892,9 +892,11 @@ pub fn relax_polished_begun(
         ..options.clone()
     };
     let polished = relax::relax_further(potential, &relaxed.structure, &polish)?;
-    let (steps, evaluations) = (
+    let (steps, evaluations, fallback) = (
         relaxed.steps + polished.steps,
         relaxed.evaluations + polished.evaluations,
+        // Either stage may have needed the fallback optimizer.
+        relaxed.fallback.or(polished.fallback),
     );
     let best = if polished.fmax <= options.fmax {
         Relaxed {
@@ -907,6 +909,7 @@ pub fn relax_polished_begun(
     Ok(Relaxed {
         steps,
         evaluations,
+        fallback,
         ..best
     })
 }

@@ -88,6 +88,39 @@ impl FromStr for OptimizerKind {
     }
 }
 
+/// The optimizer a relaxation restarts with when its own ends on a
+/// [`RelaxError::Singularity`] or [`RelaxError::NoDescent`] (`[relax] fallback`).
+///
+/// L-BFGS's energy backtracking can walk it into a narrow well just above a
+/// pole of the model (GFN-FF's electrostatics at a bond squeezed to ~40 %);
+/// FIRE and BFGS take their first steps whatever the energy does and mostly
+/// step over it to a normal minimum.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Fallback {
+    /// No second attempt: the first optimizer's error is the result.
+    None,
+    /// Restart with L-BFGS.
+    Lbfgs,
+    /// Restart with ASE's BFGS.
+    Bfgs,
+    /// Restart with FIRE (the default).
+    #[default]
+    Fire,
+}
+
+impl Fallback {
+    /// The optimizer to restart with, if any.
+    pub fn optimizer(self) -> Option<OptimizerKind> {
+        match self {
+            Fallback::None => None,
+            Fallback::Lbfgs => Some(OptimizerKind::Lbfgs),
+            Fallback::Bfgs => Some(OptimizerKind::Bfgs),
+            Fallback::Fire => Some(OptimizerKind::Fire),
+        }
+    }
+}
+
 /// FIRE's parameters (Bitzek et al., PRL 97, 170201 (2006)); the defaults are ASE's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -146,6 +179,11 @@ pub struct RelaxOptions {
     pub divergence_per_atom: f64,
     /// FIRE's parameters.
     pub fire: FireOptions,
+    /// The optimizer to restart with, from the same start, when `optimizer`
+    /// ends on a singularity or finds no downhill step; none when it is
+    /// `optimizer` itself (the same deterministic walk would fail again).
+    /// Absent in configs and checkpoints written before it existed: FIRE.
+    pub fallback: Fallback,
 }
 
 impl Default for RelaxOptions {
@@ -160,6 +198,7 @@ impl Default for RelaxOptions {
             max_energy_rise: 1e-4,
             divergence_per_atom: 1e3,
             fire: FireOptions::default(),
+            fallback: Fallback::default(),
         }
     }
 }
@@ -307,6 +346,40 @@ pub enum RelaxError {
         /// The optimizer step.
         step: usize,
     },
+    /// The optimizer failed (`first`, the reason the relaxation failed) and
+    /// the fallback optimizer restarted from the same start failed too.
+    #[error("{first}; the fallback {fallback} failed too: {error}")]
+    FallbackFailed {
+        /// The first optimizer's error.
+        first: Box<RelaxError>,
+        /// The fallback optimizer.
+        fallback: OptimizerKind,
+        /// The fallback's error.
+        error: Box<RelaxError>,
+    },
+}
+
+impl RelaxError {
+    /// Whether the model's worker process died in this relaxation (in the
+    /// first attempt or in the fallback's).
+    pub fn is_worker_death(&self) -> bool {
+        match self {
+            RelaxError::Potential { error, .. } => error.is_worker_death(),
+            RelaxError::FallbackFailed { first, error, .. } => {
+                first.is_worker_death() || error.is_worker_death()
+            }
+            _ => false,
+        }
+    }
+
+    /// Whether a second optimizer, restarted from the same start, may succeed:
+    /// the first ended on the energy's shape along its own path, not on the model.
+    fn calls_for_fallback(&self) -> bool {
+        matches!(
+            self,
+            RelaxError::Singularity { .. } | RelaxError::NoDescent { .. }
+        )
+    }
 }
 
 // Wrapped errors are part of the message, not a `source()`, so a chain
@@ -334,6 +407,10 @@ pub struct Relaxed {
     pub converged: bool,
     /// The largest force norm on a free atom (eV/Å).
     pub fmax: f64,
+    /// The fallback optimizer this result came from, when the chosen one
+    /// failed ([`RelaxOptions::fallback`]); `steps` and `evaluations` then
+    /// count both attempts (`converged` and `fmax` are the fallback's).
+    pub fallback: Option<OptimizerKind>,
 }
 
 /// What an observer sees after each step (and once for the start, step 0).
@@ -366,6 +443,9 @@ pub fn relax(
 }
 
 /// [`relax`], calling `observer` with the start (step 0) and after every step (e.g. for a trajectory).
+///
+/// When the fallback optimizer restarts the relaxation, the observer sees its
+/// start (step 0 again) and steps after those of the failed attempt.
 pub fn relax_observed(
     potential: &dyn Potential,
     start: &Structure,
@@ -393,44 +473,72 @@ pub fn relax_further(
     relax_from(potential, start, options, &mut |_| {})
 }
 
+/// The chosen optimizer, then, if it fails in a way another may not, the
+/// fallback from the same start. Neither attempt tells the model that a
+/// relaxation begins: the restart is part of the same relaxation, so a
+/// stateful model keeps its state (the GFN-FF topology the caller set up,
+/// e.g. at the minimum a trial was displaced from, not one of the trial).
 fn relax_from(
     potential: &dyn Potential,
     start: &Structure,
     options: &RelaxOptions,
     observer: &mut dyn FnMut(&Progress<'_>),
 ) -> Result<Relaxed, RelaxError> {
-    let mut objective = Objective::new(potential, start);
-    let mut point = objective.start_point()?;
-    let start_energy = point.energy;
-    let limit = options.divergence_per_atom * start.len().max(1) as f64;
-    let mut fmax = largest_atom_norm(&point.gradient);
-    observer(&objective.progress(0, &point, fmax));
-
-    // Built on the first step only: with every atom fixed there is nothing to optimize.
-    let mut method = None;
-    let mut step = 0;
-    while fmax >= options.fmax && step < options.max_steps {
-        objective.step = step;
-        method
-            .get_or_insert_with(|| Method::new(options, point.x.len()))
-            .step(&mut objective, &mut point)?;
-        step += 1;
-        // Only a rise is divergence: a start with atoms almost on top of each
-        // other falls by many orders of magnitude on its way down, and every
-        // step is capped at max_step, so a fall cannot run away.
-        if point.energy - start_energy > limit {
-            return Err(RelaxError::Diverged {
-                step,
-                start_energy,
-                energy: point.energy,
-                limit_per_atom: options.divergence_per_atom,
-            });
-        }
-        fmax = largest_atom_norm(&point.gradient);
-        observer(&objective.progress(step, &point, fmax));
+    let mut spent = Spent::default();
+    let first = relax_once(potential, start, options, observer, &mut spent);
+    let first = match first {
+        Err(error) if error.calls_for_fallback() => error,
+        result => return result,
+    };
+    let Some(fallback) = options
+        .fallback
+        .optimizer()
+        .filter(|&kind| kind != options.optimizer)
+    else {
+        return Err(first);
+    };
+    let before = spent;
+    let second = options.clone().with_optimizer(fallback);
+    match relax_once(potential, start, &second, observer, &mut spent) {
+        Ok(relaxed) => Ok(Relaxed {
+            // Both attempts cost their steps and evaluations.
+            steps: before.steps + relaxed.steps,
+            evaluations: before.evaluations + relaxed.evaluations,
+            fallback: Some(fallback),
+            ..relaxed
+        }),
+        Err(error) => Err(RelaxError::FallbackFailed {
+            first: Box::new(first),
+            fallback,
+            error: Box::new(error),
+        }),
     }
+}
 
-    let evaluations = objective.evaluations;
+/// Optimizer steps and energy evaluations one attempt made.
+#[derive(Clone, Copy, Debug, Default)]
+struct Spent {
+    steps: usize,
+    evaluations: usize,
+}
+
+/// One optimizer's walk from `start`; `spent` is set to what it cost, also
+/// when it fails (the fallback's result counts both attempts).
+fn relax_once(
+    potential: &dyn Potential,
+    start: &Structure,
+    options: &RelaxOptions,
+    observer: &mut dyn FnMut(&Progress<'_>),
+    spent: &mut Spent,
+) -> Result<Relaxed, RelaxError> {
+    let mut objective = Objective::new(potential, start);
+    let mut step = 0;
+    let walked = walk(&mut objective, options, observer, &mut step);
+    *spent = Spent {
+        steps: step,
+        evaluations: objective.evaluations,
+    };
+    let (point, fmax) = walked?;
     let Objective {
         mut structure,
         forces,
@@ -443,11 +551,51 @@ fn relax_from(
         structure,
         energy: point.energy,
         forces,
-        steps: step,
-        evaluations,
+        steps: spent.steps,
+        evaluations: spent.evaluations,
         converged: fmax < options.fmax,
         fmax,
+        fallback: None,
     })
+}
+
+/// The optimizer's steps until converged or `max_steps`, counted in `step`;
+/// the final point and its largest free-atom force norm.
+fn walk(
+    objective: &mut Objective<'_>,
+    options: &RelaxOptions,
+    observer: &mut dyn FnMut(&Progress<'_>),
+    step: &mut usize,
+) -> Result<(Point, f64), RelaxError> {
+    let mut point = objective.start_point()?;
+    let start_energy = point.energy;
+    let limit = options.divergence_per_atom * objective.structure.len().max(1) as f64;
+    let mut fmax = largest_atom_norm(&point.gradient);
+    observer(&objective.progress(0, &point, fmax));
+
+    // Built on the first step only: with every atom fixed there is nothing to optimize.
+    let mut method = None;
+    while fmax >= options.fmax && *step < options.max_steps {
+        objective.step = *step;
+        method
+            .get_or_insert_with(|| Method::new(options, point.x.len()))
+            .step(objective, &mut point)?;
+        *step += 1;
+        // Only a rise is divergence: a start with atoms almost on top of each
+        // other falls by many orders of magnitude on its way down, and every
+        // step is capped at max_step, so a fall cannot run away.
+        if point.energy - start_energy > limit {
+            return Err(RelaxError::Diverged {
+                step: *step,
+                start_energy,
+                energy: point.energy,
+                limit_per_atom: options.divergence_per_atom,
+            });
+        }
+        fmax = largest_atom_norm(&point.gradient);
+        observer(&objective.progress(*step, &point, fmax));
+    }
+    Ok((point, fmax))
 }
 
 /// A point of the search: free coordinates (Å), gradient (eV/Å) and energy (eV).

@@ -329,8 +329,11 @@ fn forces_that_contradict_the_energy_stop_lbfgs() {
     let model = WrongSign(bowl(3));
     let start = displaced_start(&model.0);
     // With no rise allowed, even the shortest trial step along the forces goes uphill.
+    // No fallback: this is L-BFGS's own verdict (FIRE, following the wrong
+    // forces, would then diverge: a FallbackFailed naming this first).
     let options = RelaxOptions {
         max_energy_rise: 0.0,
+        fallback: Fallback::None,
         ..options(OptimizerKind::Lbfgs, 1e-6)
     };
     let error =
@@ -382,7 +385,11 @@ fn a_pole_of_the_energy_is_named_a_singularity_not_inconsistent_forces() {
     // some others, straight at the pole, it lands on it within rounding:
     // a non-finite energy, or forces of 1e31 that no step resolves).
     let start = Structure::new(vec![1, 1], vec![[0.0; 3], [0.85, 0.0, 0.0]]);
-    let options = options(OptimizerKind::Lbfgs, 1e-3);
+    // No fallback: the energy has no minimum, FIRE falls in as well.
+    let options = RelaxOptions {
+        fallback: Fallback::None,
+        ..options(OptimizerKind::Lbfgs, 1e-3)
+    };
     let error = relax(&model, &start, &options).expect_err("the energy has no minimum");
     assert!(
         matches!(error, RelaxError::Singularity { fmax, energy, .. }
@@ -512,4 +519,154 @@ proptest! {
             }
         }
     }
+}
+
+/// A single atom in a harmonic bowl around the origin with an attracting
+/// point pole E = −c / |x − p| beside the way down.
+struct BowlWithPole {
+    pole: [f64; 3],
+    strength: f64,
+}
+
+impl Potential for BowlWithPole {
+    fn name(&self) -> &str {
+        "bowl with a pole"
+    }
+
+    fn energy_forces(
+        &self,
+        structure: &Structure,
+        forces: &mut [[f64; 3]],
+    ) -> Result<f64, PotentialError> {
+        check_buffer(structure, forces)?;
+        let x = structure.positions[0];
+        let d = [
+            x[0] - self.pole[0],
+            x[1] - self.pole[1],
+            x[2] - self.pole[2],
+        ];
+        let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let k = 1.0;
+        let mut energy = -self.strength / r;
+        for c in 0..3 {
+            energy += 0.5 * k * x[c] * x[c];
+            // −∂/∂x of ½ k x² − c / r.
+            forces[0][c] = -k * x[c] - self.strength * d[c] / (r * r * r);
+        }
+        Ok(energy)
+    }
+}
+
+#[test]
+fn the_fallback_steps_over_a_pole_that_lbfgs_falls_into() {
+    // A pole 0.1 Å beside the straight way down from x = 4: L-BFGS's
+    // backtracked steps follow the gradient into it, FIRE's inertial ones
+    // pass it by (as on GFN-FF's electrostatic poles, BENCHMARKS.md, xtb).
+    let model = BowlWithPole {
+        pole: [1.5, 0.1, 0.0],
+        strength: 0.01,
+    };
+    let start = Structure::new(vec![1], vec![[4.0, 0.0, 0.0]]);
+    let alone = RelaxOptions {
+        fallback: Fallback::None,
+        ..options(OptimizerKind::Lbfgs, 1e-3)
+    };
+    let error = relax(&model, &start, &alone).expect_err("L-BFGS falls into the pole");
+    assert!(matches!(error, RelaxError::Singularity { .. }), "{error}");
+
+    let fire = relax(&model, &start, &options(OptimizerKind::Fire, 1e-3))
+        .expect("FIRE alone steps over the pole");
+    let counting = Counting {
+        inner: &model,
+        calls: AtomicUsize::new(0),
+        limit: usize::MAX,
+    };
+    let relaxed = relax(&counting, &start, &options(OptimizerKind::Lbfgs, 1e-3))
+        .expect("the fallback converges");
+    assert!(relaxed.converged);
+    assert_eq!(relaxed.fallback, Some(OptimizerKind::Fire));
+    assert_eq!(relaxed.energy, fire.energy);
+    assert!(
+        relaxed.energy < 0.0 && relaxed.energy > -0.01,
+        "{}",
+        relaxed.energy
+    );
+    // Every evaluation of both attempts is counted, and only those.
+    let calls = counting.calls.load(Ordering::Relaxed);
+    assert_eq!(relaxed.evaluations, calls);
+    assert!(relaxed.evaluations > fire.evaluations, "{relaxed:?}");
+    assert!(relaxed.steps > fire.steps);
+}
+
+/// A model that counts its evaluations and fails after `limit` of them.
+struct Counting<'a> {
+    inner: &'a dyn Potential,
+    calls: AtomicUsize,
+    limit: usize,
+}
+
+impl Potential for Counting<'_> {
+    fn name(&self) -> &str {
+        "counting"
+    }
+
+    fn energy_forces(
+        &self,
+        structure: &Structure,
+        forces: &mut [[f64; 3]],
+    ) -> Result<f64, PotentialError> {
+        if self.calls.fetch_add(1, Ordering::Relaxed) >= self.limit {
+            return Err(PotentialError::Unsupported {
+                model: "counting".into(),
+                reason: "out of evaluations".into(),
+            });
+        }
+        self.inner.energy_forces(structure, forces)
+    }
+}
+
+#[test]
+fn a_failed_fallback_keeps_the_first_reason() {
+    let model = BowlWithPole {
+        pole: [1.5, 0.1, 0.0],
+        strength: 0.01,
+    };
+    let start = Structure::new(vec![1], vec![[4.0, 0.0, 0.0]]);
+    let options = options(OptimizerKind::Lbfgs, 1e-3);
+    let first = Counting {
+        inner: &model,
+        calls: AtomicUsize::new(0),
+        limit: usize::MAX,
+    };
+    relax(&first, &start, &options).expect("converges with the fallback");
+    // The same, with the model failing a few evaluations into the fallback.
+    let lbfgs_calls = first.calls.load(Ordering::Relaxed)
+        - relax(
+            &model,
+            &start,
+            &options.clone().with_optimizer(OptimizerKind::Fire),
+        )
+        .map_or(0, |r| r.evaluations);
+    let failing = Counting {
+        inner: &model,
+        calls: AtomicUsize::new(0),
+        limit: lbfgs_calls + 3,
+    };
+    let error = relax(&failing, &start, &options).expect_err("the fallback fails");
+    assert!(
+        matches!(
+            error,
+            RelaxError::FallbackFailed {
+                fallback: OptimizerKind::Fire,
+                ..
+            }
+        ),
+        "{error:?}"
+    );
+    let text = error.to_string();
+    assert!(text.starts_with("the energy has a singularity"), "{text}");
+    assert!(
+        text.contains("; the fallback fire failed too: energy evaluation 4 failed"),
+        "{text}"
+    );
 }
