@@ -31,7 +31,7 @@ use minima::store::{
     Comparer, DuplicateOptions, MinimaStore, Minimum, StoreError, relax_polished,
     relax_polished_begun,
 };
-use relax::{RelaxError, RelaxOptions};
+use relax::{OptimizerKind, RelaxError, RelaxOptions};
 
 /// Why a search cannot go on.
 #[derive(Debug, thiserror::Error)]
@@ -189,6 +189,10 @@ pub struct Totals {
     /// Wall time of the trial moves in seconds (a timing field).
     #[serde(default)]
     pub move_seconds: f64,
+    /// Relaxations that restarted with the fallback optimizer (whether it
+    /// then converged or not); 0 in checkpoints written before it existed.
+    #[serde(default)]
+    pub relax_fallbacks: u64,
 }
 
 /// What one step did: a line of `steps.jsonl`.
@@ -225,10 +229,14 @@ pub struct StepRecord {
     /// New contacts between molecule atoms in the displaced trial (before relaxation).
     #[serde(default)]
     pub new_contacts: usize,
-    /// Optimizer steps.
+    /// Optimizer steps (of both attempts when the fallback optimizer ran).
     pub relax_steps: usize,
-    /// Energy evaluations.
+    /// Energy evaluations (of both attempts when the fallback optimizer ran).
     pub energy_evaluations: usize,
+    /// The fallback optimizer the relaxation restarted with after the chosen
+    /// one failed (null: not needed); `error` says when it failed too.
+    #[serde(default)]
+    pub relax_fallback: Option<OptimizerKind>,
     /// The minimum's id in the store (null when not relaxed).
     pub minimum: Option<usize>,
     /// The minimum was new.
@@ -291,6 +299,9 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// Wall time of the trial moves (all draws) over all runs, in seconds (a timing field).
     pub move_seconds: f64,
+    /// Relaxations that restarted with the fallback optimizer (`[relax] fallback`).
+    #[serde(default)]
+    pub relax_fallbacks: u64,
 }
 
 /// Everything needed to continue a search: `checkpoint.json`.
@@ -338,6 +349,8 @@ struct Outcome {
     new_contacts: usize,
     relax_steps: usize,
     evaluations: usize,
+    /// The fallback optimizer, when the relaxation restarted with it.
+    fallback: Option<OptimizerKind>,
     error: Option<String>,
     /// The model's worker process died during this step.
     worker_died: bool,
@@ -372,6 +385,7 @@ impl Shared<'_> {
             new_contacts: 0,
             relax_steps: 0,
             evaluations: 0,
+            fallback: None,
             error: None,
             worker_died: false,
             seconds: 0.0,
@@ -424,15 +438,16 @@ impl Shared<'_> {
                         self.polish_fmax,
                     ) {
                         Err(error) => {
-                            outcome.worker_died = matches!(
-                                &error,
-                                RelaxError::Potential { error, .. } if error.is_worker_death()
-                            );
+                            outcome.worker_died = error.is_worker_death();
+                            if let RelaxError::FallbackFailed { fallback, .. } = &error {
+                                outcome.fallback = Some(*fallback);
+                            }
                             outcome.error = Some(format!("relaxation: {error}"));
                         }
                         Ok(relaxed) => {
                             outcome.relax_steps = relaxed.steps;
                             outcome.evaluations = relaxed.evaluations;
+                            outcome.fallback = relaxed.fallback;
                             match self.molecules.classify(&relaxed.structure) {
                                 Ok(c) => outcome.classification = Some(c),
                                 Err(error) => {
@@ -641,6 +656,7 @@ impl<'p> Search<'p> {
             seed: self.settings.seed,
             wall_seconds: self.wall_seconds(),
             move_seconds: t.move_seconds,
+            relax_fallbacks: t.relax_fallbacks,
         }
     }
 
@@ -695,9 +711,7 @@ impl<'p> Search<'p> {
                 &self.relax,
                 self.duplicates.polish_fmax,
             ) {
-                Err(RelaxError::Potential { error, .. })
-                    if error.is_worker_death() && self.worker_deaths.0 + 1 < limit =>
-                {
+                Err(error) if error.is_worker_death() && self.worker_deaths.0 + 1 < limit => {
                     self.worker_deaths.0 += 1;
                 }
                 result => break result.map_err(SearchError::Start)?,
@@ -732,6 +746,7 @@ impl<'p> Search<'p> {
         self.totals.relaxations += 1;
         self.totals.relax_steps += relaxed.steps as u64;
         self.totals.energy_evaluations += relaxed.evaluations as u64;
+        self.totals.relax_fallbacks += u64::from(relaxed.fallback.is_some());
         Ok(StepRecord {
             step: 0,
             walker: 0,
@@ -748,6 +763,7 @@ impl<'p> Search<'p> {
             new_contacts: 0,
             relax_steps: relaxed.steps,
             energy_evaluations: relaxed.evaluations,
+            relax_fallback: relaxed.fallback,
             minimum: Some(0),
             new_minimum: true,
             error: None,
@@ -784,6 +800,7 @@ impl<'p> Search<'p> {
             new_contacts: outcome.new_contacts,
             relax_steps: outcome.relax_steps,
             energy_evaluations: outcome.evaluations,
+            relax_fallback: outcome.fallback,
             minimum: None,
             new_minimum: false,
             error: outcome.error.clone(),
@@ -796,6 +813,7 @@ impl<'p> Search<'p> {
             totals.relax_steps += outcome.relax_steps as u64;
             totals.energy_evaluations += outcome.evaluations as u64;
         }
+        totals.relax_fallbacks += u64::from(outcome.fallback.is_some());
         if outcome.rejected_before_relax {
             totals.rejected_before_relax += 1;
             totals.dissociated += 1;
