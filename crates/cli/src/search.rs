@@ -137,6 +137,15 @@ fn comparable(mut context: serde_json::Value) -> serde_json::Value {
             search.remove(key);
         }
     }
+    // [relax] keys added later (e.g. `fallback`) have serde defaults: read
+    // through RelaxOptions, a checkpoint written before them says what a
+    // config that leaves them out says now.
+    if let Some(relax) = context.get_mut("relax")
+        && let Ok(options) = serde_json::from_value::<relax::RelaxOptions>(relax.clone())
+        && let Ok(filled) = serde_json::to_value(options)
+    {
+        *relax = filled;
+    }
     context
 }
 
@@ -276,4 +285,22 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_from_before_the_relax_fallback_compares_equal() {
+        let now = serde_json::json!({"relax": serde_json::to_value(relax::RelaxOptions::default()).unwrap_or_default()});
+        let mut old = now.clone();
+        if let Some(relax) = old.get_mut("relax").and_then(|r| r.as_object_mut()) {
+            relax.remove("fallback");
+        }
+        assert_ne!(old, now);
+        let mut changed = Vec::new();
+        differences(&comparable(old), &comparable(now), "", &mut changed);
+        assert!(changed.is_empty(), "{changed:?}");
+    }
 }

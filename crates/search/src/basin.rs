@@ -455,8 +455,12 @@ impl Shared<'_> {
                                 }
                             }
                             if !relaxed.converged {
+                                // Steps count both attempts when the fallback ran.
+                                let after = relaxed.fallback.map_or_else(String::new, |kind| {
+                                    format!(", both attempts: the fallback {kind} did not converge")
+                                });
                                 outcome.error = Some(format!(
-                                    "relaxation not converged in {} steps (fmax {:.3e})",
+                                    "relaxation not converged in {} steps (fmax {:.3e}{after})",
                                     relaxed.steps, relaxed.fmax
                                 ));
                             }

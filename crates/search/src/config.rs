@@ -310,8 +310,16 @@ fn explain(text: &str, file: &str, error: &toml::de::Error) -> ConfigError {
         } else {
             let place =
                 table.map_or_else(|| "at the top level".to_string(), |t| format!("in [{t}]"));
+            // A value is named with its key: the text before `=` on its line.
+            let key = offset
+                .filter(|_| unknown_variant)
+                .and_then(|o| text[..o.min(text.len())].rsplit('\n').next())
+                .and_then(|line| line.split_once('='))
+                .map(|(key, _)| key.trim().trim_matches('"'))
+                .filter(|key| !key.is_empty())
+                .map_or_else(String::new, |key| format!(" for `{key}`"));
             let what = if unknown_field { "key" } else { "value" };
-            format!("unknown {what} `{word}` {place}")
+            format!("unknown {what} `{word}`{key} {place}")
         };
         if let Some(suggestion) = nearest(word, &candidates) {
             text_message.push_str(&format!("; did you mean `{suggestion}`?"));
@@ -549,6 +557,22 @@ mod tests {
         assert!(e.contains("did you mean `polish_fmax`?"), "{e}");
         let e = error("structure = \"a.xyz\"\n[relax]\nfmax = -1\n");
         assert!(e.starts_with("run.toml:3: `relax.fmax`"), "{e}");
+    }
+
+    #[test]
+    fn the_relax_fallback_is_parsed_and_a_wrong_one_names_the_key() -> Result<(), ConfigError> {
+        let config = Config::parse(
+            "structure = \"a.xyz\"\n[relax]\nfallback = \"bfgs\"\n",
+            "run.toml",
+        )?;
+        assert_eq!(config.relax.fallback, relax::Fallback::Bfgs);
+        let e = error("structure = \"a.xyz\"\n[relax]\nfallback = \"nonsense\"\n");
+        assert!(
+            e.starts_with("run.toml:3:") && e.contains("fallback"),
+            "{e}"
+        );
+        assert!(e.contains("nonsense") && e.contains("fire"), "{e}");
+        Ok(())
     }
 
     #[test]
