@@ -160,7 +160,10 @@ fn curvhop_program() -> Result<std::path::PathBuf> {
         .current_dir(project_root())
         .status()
         .context("running cargo build --release -p curvhop-cli")?;
-    ensure!(status.success(), "cargo build --release -p curvhop-cli failed");
+    ensure!(
+        status.success(),
+        "cargo build --release -p curvhop-cli failed"
+    );
     Ok(project_root()
         .join("target")
         .join("release")

@@ -561,7 +561,7 @@ impl Internal {
         point: &mut Point,
     ) -> Result<(), RelaxError> {
         let coordinates_error =
-            |step: usize| move |source: DicError| RelaxError::Coordinates { step, source };
+            |step: usize| move |error: DicError| RelaxError::Coordinates { step, error };
         let step_index = objective.step;
         let free = objective.free.clone();
         let state = match &mut self.state {
