@@ -108,6 +108,31 @@ pub fn project_root() -> PathBuf {
     manifest.parent().map(PathBuf::from).unwrap_or(manifest)
 }
 
+/// `target/release/curvhop`, built first so that it is this source's.
+pub fn curvhop_program() -> Result<PathBuf> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(cargo)
+        .args([
+            "build",
+            "--release",
+            "--quiet",
+            "-p",
+            "curvhop-cli",
+            "--bin",
+            "curvhop",
+        ])
+        .current_dir(project_root())
+        .status()
+        .context("running cargo build --release -p curvhop-cli")?;
+    if !status.success() {
+        bail!("cargo build --release -p curvhop-cli failed");
+    }
+    Ok(project_root()
+        .join("target")
+        .join("release")
+        .join("curvhop"))
+}
+
 /// The Python of the peers' virtualenv (`target/peers-venv`), created and
 /// filled with ASE, scipy, geomeTRIC and pele from PyPI on first use.
 pub fn peer_python() -> Result<PathBuf> {

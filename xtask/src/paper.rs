@@ -29,7 +29,7 @@ use search::output::{SUMMARY_FILE, read_checkpoint, read_steps};
 use search::{Checkpoint, StepRecord};
 use serde_json::{Value, json};
 
-use crate::bench::project_root;
+use crate::bench::{curvhop_program, project_root};
 
 /// Which energy model the molecule runs use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -962,15 +962,7 @@ pub fn run(args: &[String]) -> Result<()> {
     let options = parse(args)?;
     let began = Instant::now();
     let root = project_root();
-    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args(["build", "--release", "--quiet", "-p", "curvhop-cli"])
-        .current_dir(&root)
-        .status()
-        .context("building curvhop")?;
-    if !status.success() {
-        bail!("cargo build --release -p curvhop-cli failed");
-    }
-    let curvhop = root.join("target").join("release").join("curvhop");
+    let curvhop = curvhop_program()?;
     let runs_root = root
         .join("target")
         .join(if options.quick {

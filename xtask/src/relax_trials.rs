@@ -22,7 +22,7 @@ use potentials::{Potential, PotentialConfig};
 use relax::{OptimizerKind, RelaxOptions, relax, relax_further};
 use serde_json::json;
 
-use crate::bench::{Row, project_root, run_peer};
+use crate::bench::{Row, curvhop_program, project_root, run_peer};
 
 /// The paper's force threshold (eV/Å).
 const FMAX: f64 = 0.025;
@@ -111,29 +111,6 @@ fn systems() -> Vec<System> {
             ],
         },
     ]
-}
-
-/// `target/release/curvhop`, built first so that it is this source's.
-fn curvhop_program() -> Result<PathBuf> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = Command::new(cargo)
-        .args([
-            "build",
-            "--release",
-            "--quiet",
-            "-p",
-            "curvhop-cli",
-            "--bin",
-            "curvhop",
-        ])
-        .current_dir(project_root())
-        .status()
-        .context("running cargo build --release -p curvhop-cli")?;
-    ensure!(
-        status.success(),
-        "cargo build --release -p curvhop-cli failed"
-    );
-    Ok(project_root().join("target/release/curvhop"))
 }
 
 /// One relaxation's outcome.

@@ -26,7 +26,7 @@ use potentials::worker::{WorkerCommand, WorkerPotential};
 use potentials::xtb::{HARTREE_IN_EV, Method, Xtb, XtbOptions};
 use potentials::{Potential, PotentialConfig};
 
-use crate::bench::{Row, project_root, run_peer};
+use crate::bench::{Row, curvhop_program, project_root, run_peer};
 
 /// How many rattled frames each pass computes.
 const FRAMES: usize = 8;
@@ -142,32 +142,6 @@ fn time_model(
         cpu: (process_cpu_seconds()? - cpu) / count as f64,
     };
     Ok((timing, energies))
-}
-
-/// `target/release/curvhop`, built first so that it is this source's.
-fn curvhop_program() -> Result<std::path::PathBuf> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = std::process::Command::new(cargo)
-        .args([
-            "build",
-            "--release",
-            "--quiet",
-            "-p",
-            "curvhop-cli",
-            "--bin",
-            "curvhop",
-        ])
-        .current_dir(project_root())
-        .status()
-        .context("running cargo build --release -p curvhop-cli")?;
-    ensure!(
-        status.success(),
-        "cargo build --release -p curvhop-cli failed"
-    );
-    Ok(project_root()
-        .join("target")
-        .join("release")
-        .join("curvhop"))
 }
 
 /// Seconds per gradient (wall, CPU of this process plus process `worker`)
