@@ -47,11 +47,7 @@ impl Bfgs {
             previous: None,
             hessian_times_s: vec![0.0; n],
             projection: vec![0.0; n],
-            trial: Point {
-                x: vec![0.0; n],
-                gradient: vec![0.0; n],
-                energy: 0.0,
-            },
+            trial: Point::zeros(n),
         }
     }
 

@@ -30,11 +30,7 @@ impl Fire {
             downhill: 0,
             velocity: vec![0.0; n],
             started: false,
-            trial: Point {
-                x: vec![0.0; n],
-                gradient: vec![0.0; n],
-                energy: 0.0,
-            },
+            trial: Point::zeros(n),
         }
     }
 

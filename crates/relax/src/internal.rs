@@ -547,11 +547,7 @@ impl Internal {
             dic: DicOptions::default(),
             trust: TRUST_START,
             state: None,
-            trial: Point {
-                x: vec![0.0; n],
-                gradient: vec![0.0; n],
-                energy: 0.0,
-            },
+            trial: Point::zeros(n),
         }
     }
 

@@ -58,11 +58,7 @@ impl Lbfgs {
             stored: 0,
             coefficients: vec![0.0; memory],
             direction: vec![0.0; n],
-            trial: Point {
-                x: vec![0.0; n],
-                gradient: vec![0.0; n],
-                energy: 0.0,
-            },
+            trial: Point::zeros(n),
         }
     }
 

@@ -622,6 +622,17 @@ struct Point {
     energy: f64,
 }
 
+impl Point {
+    /// A point of `n` coordinates, all zero (a buffer an optimizer fills).
+    fn zeros(n: usize) -> Self {
+        Point {
+            x: vec![0.0; n],
+            gradient: vec![0.0; n],
+            energy: 0.0,
+        }
+    }
+}
+
 /// The potential seen by an optimizer: energy and gradient of the free
 /// coordinates, with an evaluation counter.
 ///
