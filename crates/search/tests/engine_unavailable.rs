@@ -14,6 +14,9 @@ use minima::classify::Molecules;
 use minima::store::DuplicateOptions;
 use potentials::{LennardJones, Potential, PotentialError};
 
+mod common;
+use common::cluster;
+
 /// Lennard-Jones whose engine is gone from relaxation `gone` on (0 is the start's).
 struct Vanishing {
     model: LennardJones,
@@ -45,22 +48,6 @@ impl Potential for Vanishing {
         }
         self.model.energy_forces(structure, forces)
     }
-}
-
-/// LJ7 near its minimum.
-fn cluster() -> Structure {
-    Structure::new(
-        vec![18; 7],
-        vec![
-            [0.0, 0.0, 0.0],
-            [1.1, 0.0, 0.0],
-            [0.55, 0.95, 0.0],
-            [0.55, 0.32, 0.9],
-            [-0.55, 0.95, 0.0],
-            [1.65, 0.95, 0.0],
-            [0.55, 0.32, -0.9],
-        ],
-    )
 }
 
 fn settings() -> BasinSettings {

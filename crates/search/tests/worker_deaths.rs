@@ -14,6 +14,9 @@ use minima::classify::Molecules;
 use minima::store::DuplicateOptions;
 use potentials::{LennardJones, Potential, PotentialError};
 
+mod common;
+use common::cluster;
+
 /// Lennard-Jones whose worker "dies" at the first evaluation of the
 /// relaxations numbered in `deaths` (0 is the start's).
 struct Dying {
@@ -59,22 +62,6 @@ impl Potential for Dying {
         }
         self.model.energy_forces(structure, forces)
     }
-}
-
-/// LJ7 near its minimum.
-fn cluster() -> Structure {
-    Structure::new(
-        vec![18; 7],
-        vec![
-            [0.0, 0.0, 0.0],
-            [1.1, 0.0, 0.0],
-            [0.55, 0.95, 0.0],
-            [0.55, 0.32, 0.9],
-            [-0.55, 0.95, 0.0],
-            [1.65, 0.95, 0.0],
-            [0.55, 0.32, -0.9],
-        ],
-    )
 }
 
 /// Counts what the observers see.
