@@ -390,3 +390,96 @@ fn ipi_s_own_python_driver_is_a_client_too() {
         "{fx0} vs {want}"
     );
 }
+
+/// An i-PI client in plain Python (no ASE): energy −1 Ha and zero forces.
+/// Its first launch in a directory hangs at its sixth `GETFORCE`; later
+/// launches there (a marker file says so) answer every time.
+const HANG_ONCE_CLIENT: &str = r#"
+import os, socket, struct, sys, time
+address = sys.argv[1]
+if address.startswith("/"):
+    s = socket.socket(socket.AF_UNIX)
+    s.connect(address)
+else:
+    host, port = address.rsplit(":", 1)
+    s = socket.create_connection((host, int(port)))
+def receive(n):
+    data = b""
+    while len(data) < n:
+        chunk = s.recv(n - len(data))
+        if not chunk:
+            sys.exit(0)
+        data += chunk
+    return data
+hang = not os.path.exists("hung-once")
+open("hung-once", "w").close()
+have, n, answered = False, 0, 0
+while True:
+    header = receive(12).strip()
+    if header == b"STATUS":
+        s.sendall((b"HAVEDATA" if have else b"READY").ljust(12))
+    elif header == b"POSDATA":
+        receive(8 * 18)
+        n = struct.unpack("<i", receive(4))[0]
+        receive(8 * 3 * n)
+        have = True
+    elif header == b"GETFORCE":
+        answered += 1
+        if hang and answered == 6:
+            time.sleep(3600)
+        s.sendall(b"FORCEREADY".ljust(12) + struct.pack("<di", -1.0, n)
+                  + bytes(8 * 3 * n) + bytes(72) + struct.pack("<i", 0))
+        have = False
+    elif header == b"EXIT":
+        break
+"#;
+
+/// A launched client that hangs is killed after `timeout` and launched
+/// again; the evaluation's step fails with the reason and the search goes
+/// on with the new client (over a Unix socket and over TCP, where the
+/// client's process is found from the connection in `/proc`).
+#[test]
+fn a_hung_launched_client_is_killed_and_launched_again() {
+    let Some(python) = python() else { return };
+    for (label, address, target) in [
+        ("hang-unix", "unix:{name}", "{address}"),
+        ("hang-tcp", "tcp:0", "{address}:{port}"),
+    ] {
+        let dir = scratch(label);
+        let name = unique(label);
+        let address = address.replace("{name}", &name);
+        std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(dir.join("client.py"), HANG_ONCE_CLIENT).unwrap_or_else(|e| panic!("{e}"));
+        let command = format!(
+            "exec {} {} {target}",
+            python.display(),
+            dir.join("client.py").display()
+        );
+        let config = format!(
+            "structure = \"ch4.extxyz\"\nseed = 3\n[potential]\nkind = \"ipi\"\naddress = \"{address}\"\nclients = 1\ntimeout = 2.0\ncommand = \"{command}\"\n[search]\nsteps = 12\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
+        );
+        std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
+        let output = spawn_curvhop(
+            &["search", "run.toml", "--out", "out", "--quiet", "--json"],
+            &dir,
+        )
+        .wait_with_output()
+        .unwrap_or_else(|e| panic!("{e}"));
+        let summary = json(&output);
+        let engine = &summary["engine"];
+        assert_eq!(engine["launched"], 2, "{label}: {engine}");
+        assert_eq!(engine["hung_killed"], 1, "{label}: {engine}");
+        assert_eq!(engine["timeouts"], 1, "{label}: {engine}");
+        assert_eq!(summary["steps"], 12, "{label}: {summary}");
+        assert_eq!(summary["failed_steps"], 1, "{label}: {summary}");
+        let log = std::fs::read_to_string(dir.join("out/steps.jsonl")).unwrap_or_default();
+        let failed: Vec<&str> = log.lines().filter(|l| l.contains("killed")).collect();
+        assert_eq!(failed.len(), 1, "{label}: {log}");
+        assert!(
+            failed[0].contains("within the timeout of 2 s"),
+            "{}",
+            failed[0]
+        );
+    }
+}

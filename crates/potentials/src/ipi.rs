@@ -12,8 +12,10 @@
 //! every read: ASE's client sends a message in several small writes
 //! without TCP_NODELAY, and each would otherwise wait ~40 ms for a delayed
 //! ACK. A stale socket file left by an earlier run is removed; a file that is
-//! not a socket is never touched. The socket file is made owner-only
-//! (mode 0600) right after it is bound, and removed when the server ends.
+//! not a socket is never touched. The socket file is owner-only (mode
+//! 0600) from the start: it is bound in a private directory and renamed
+//! into place, so no other user can connect at any moment. It is removed
+//! when the server ends.
 //!
 //! **Protocol** (as i-PI defines it; native little-endian `f64` and `i32`;
 //! atomic units, [`BOHR`] Å and [`HARTREE`] eV as ASE has them): messages
@@ -61,7 +63,9 @@
 //! command that cannot run is not restarted forever). `{address}` in the
 //! command becomes the socket path or the TCP host, `{name}` the Unix
 //! socket's NAME, `{port}` the TCP port, `{cwd}` the directory curvhop was
-//! started in. The processes (and their
+//! started in. A launched client that gives no answer within `timeout` is
+//! killed (its process group, found from the connection's peer process)
+//! and started again like one that exited. The processes (and their
 //! children: each runs in a process group of its own) are ended when the
 //! server ends, after `EXIT`.
 
@@ -299,6 +303,9 @@ enum Listener {
 struct Client {
     id: usize,
     stream: Stream,
+    /// The process group of the launched client this connection comes
+    /// from, if it comes from one (see [`launched_group`]).
+    group: Option<u32>,
 }
 
 /// One client as the statistics show it.
@@ -340,6 +347,9 @@ pub struct IpiStatistics {
     pub timeouts: u64,
     /// Launched client processes started (the first ones and restarts).
     pub launched: usize,
+    /// Launched clients killed because they did not answer within the timeout.
+    #[serde(default)]
+    pub hung_killed: usize,
     /// Every client that connected, by id.
     pub clients: Vec<ClientStatistics>,
 }
@@ -363,6 +373,8 @@ struct Shared {
     statistics: Mutex<IpiStatistics>,
     /// The socket file's device and inode, to remove only our own.
     socket_file: Option<(u64, u64)>,
+    /// Process groups of the launched clients now running (the shells' pids).
+    launched_groups: Mutex<Vec<u32>>,
 }
 
 /// Lock a mutex, taking over its data if a thread panicked with it held
@@ -454,17 +466,7 @@ impl IpiServer {
         let (listener, local, socket_file, address) = match &address {
             Address::Unix(path) => {
                 remove_stale_socket(path).map_err(engine)?;
-                let listener = UnixListener::bind(path).map_err(|error| {
-                    engine(format!("cannot listen at {}: {error}", path.display()))
-                })?;
-                std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).map_err(
-                    |error| {
-                        engine(format!(
-                            "cannot make {} owner-only: {error}",
-                            path.display()
-                        ))
-                    },
-                )?;
+                let listener = bind_owner_only(path).map_err(engine)?;
                 let metadata = std::fs::symlink_metadata(path)
                     .map_err(|error| engine(format!("{}: {error}", path.display())))?;
                 (
@@ -517,6 +519,7 @@ impl IpiServer {
                 ..IpiStatistics::default()
             }),
             socket_file,
+            launched_groups: Mutex::new(Vec::new()),
         });
         let acceptor = {
             let shared = Arc::clone(&shared);
@@ -841,15 +844,26 @@ impl Potential for IpiServer {
                 }
                 Err(Fault::Timeout(what)) => {
                     let id = client.id;
+                    let group = client.group;
                     let reason = format!(
                         "{what} within the timeout of {} s",
                         self.shared.options.timeout
                     );
                     self.drop_client(client, &reason);
                     lock(&self.shared.statistics).timeouts += 1;
+                    // A hung launched client would hold its slot for ever:
+                    // end it, and the launcher starts the command again.
+                    let ended = match group {
+                        Some(group) => {
+                            signal_group("-KILL", &format!("-{group}"));
+                            lock(&self.shared.statistics).hung_killed += 1;
+                            "it was disconnected and its process killed (the launcher starts it again)"
+                        }
+                        None => "it was disconnected",
+                    };
                     return Err(PotentialError::Engine {
                         model: MODEL.into(),
-                        message: format!("client {id}: {reason}; it was disconnected"),
+                        message: format!("client {id}: {reason}; {ended}"),
                     });
                 }
                 Err(Fault::Broken(reason)) => {
@@ -934,6 +948,7 @@ fn accept_loop(shared: &Shared, listener: &Listener) {
                 if blocking.is_err() {
                     continue;
                 }
+                let group = launched_group(shared, &stream);
                 let id = {
                     let mut statistics = lock(&shared.statistics);
                     statistics.connections += 1;
@@ -952,7 +967,7 @@ fn accept_loop(shared: &Shared, listener: &Listener) {
                 let mut pool = lock(&shared.pool);
                 pool.connected += 1;
                 pool.alone_since = None;
-                pool.idle.push_back(Client { id, stream });
+                pool.idle.push_back(Client { id, stream, group });
                 drop(pool);
                 shared.available.notify_all();
             }
@@ -1106,16 +1121,121 @@ fn launch_loop(shared: &Shared, mut slots: Vec<Slot>) {
                 }
             }
             match slot.start() {
-                Ok(()) => lock(&shared.statistics).launched += 1,
+                Ok(()) => {
+                    lock(&shared.statistics).launched += 1;
+                    // Known before it can connect, so that the acceptor knows it.
+                    if let Some(child) = &slot.child {
+                        lock(&shared.launched_groups).push(child.id());
+                    }
+                }
                 Err(error) => {
                     note(slot, &error);
                     slot.quick_exits = QUICK_EXITS;
                 }
             }
         }
+        publish_groups(shared, &slots);
         std::thread::sleep(LAUNCHER_POLL);
     }
     end_all(&mut slots);
+}
+
+/// Tell the acceptor which process groups are launched clients.
+fn publish_groups(shared: &Shared, slots: &[Slot]) {
+    *lock(&shared.launched_groups) = slots
+        .iter()
+        .filter_map(|slot| slot.child.as_ref().map(Child::id))
+        .collect();
+}
+
+/// The process group of the launched client at the other end of `stream`,
+/// if it is one: from the peer's pid (SO_PEERCRED on a Unix socket; on TCP
+/// the process that holds the other end, found in `/proc`) and its group.
+fn launched_group(shared: &Shared, stream: &Stream) -> Option<u32> {
+    let groups = lock(&shared.launched_groups).clone();
+    if groups.is_empty() {
+        return None;
+    }
+    let pid = match stream {
+        Stream::Unix(s) => {
+            let pid = rustix::net::sockopt::socket_peercred(s).ok()?.pid;
+            u32::try_from(pid.as_raw_nonzero().get()).ok()?
+        }
+        Stream::Tcp(s) => tcp_peer_pid(s, &groups)?,
+    };
+    let group = process_group(pid)?;
+    groups.contains(&group).then_some(group)
+}
+
+/// The process group of process `pid`, from `/proc/PID/stat`.
+fn process_group(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // "PID (COMM) STATE PPID PGRP …"; COMM may hold spaces and parentheses.
+    let after = &stat[stat.rfind(')')? + 1..];
+    after.split_whitespace().nth(2)?.parse().ok()
+}
+
+/// The pid of the process in one of `groups` that holds the client end of
+/// the local TCP connection `stream`.
+fn tcp_peer_pid(stream: &TcpStream, groups: &[u32]) -> Option<u32> {
+    let (ours, theirs) = (stream.local_addr().ok()?, stream.peer_addr().ok()?);
+    let inode = tcp_socket_inode(theirs, ours)?;
+    let link = PathBuf::from(format!("socket:[{inode}]"));
+    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|n| n.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if !process_group(pid).is_some_and(|g| groups.contains(&g)) {
+            continue;
+        }
+        let Ok(fds) = std::fs::read_dir(entry.path().join("fd")) else {
+            continue;
+        };
+        if fds
+            .flatten()
+            .any(|fd| std::fs::read_link(fd.path()).is_ok_and(|target| target == link))
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// The inode of the TCP socket whose local end is `local` and remote end
+/// `remote`, from `/proc/net/tcp` or `/proc/net/tcp6`.
+fn tcp_socket_inode(local: SocketAddr, remote: SocketAddr) -> Option<u64> {
+    // The kernel prints addresses as 32-bit words in host byte order.
+    let hex = |address: SocketAddr| -> String {
+        let words: Vec<u8> = match address.ip() {
+            std::net::IpAddr::V4(ip) => ip.octets().to_vec(),
+            std::net::IpAddr::V6(ip) => ip.octets().to_vec(),
+        };
+        let mut text: String = words
+            .chunks_exact(4)
+            .map(|w| format!("{:08X}", u32::from_ne_bytes([w[0], w[1], w[2], w[3]])))
+            .collect();
+        text.push_str(&format!(":{:04X}", address.port()));
+        text
+    };
+    let (local, remote) = (hex(local), hex(remote));
+    ["/proc/net/tcp", "/proc/net/tcp6"]
+        .iter()
+        .find_map(|table| {
+            std::fs::read_to_string(table)
+                .ok()?
+                .lines()
+                .skip(1)
+                .find_map(|line| {
+                    let fields: Vec<&str> = line.split_whitespace().collect();
+                    (fields.len() > 9 && fields[1] == local && fields[2] == remote)
+                        .then(|| fields[9].parse().ok())
+                        .flatten()
+                })
+        })
 }
 
 /// `template` with `{address}`, `{name}`, `{port}` and `{cwd}` replaced.
@@ -1164,6 +1284,42 @@ fn remove_stale_socket(path: &Path) -> Result<(), String> {
             path.display()
         )),
     }
+}
+
+/// Listen on a Unix socket at `path` that only its owner can connect to.
+///
+/// A socket is bound with the permissions the umask leaves (usually 0755
+/// or 0775: connectable by anyone), and changing them afterwards leaves a
+/// moment in which another user could connect. So the socket is bound in a
+/// fresh directory that only the owner can enter, made owner-only there, and
+/// then renamed to `path` (a listening socket keeps listening under its new
+/// name).
+fn bind_owner_only(path: &Path) -> Result<UnixListener, String> {
+    use std::os::unix::fs::DirBuilderExt;
+    let parent = path.parent().unwrap_or(Path::new("/"));
+    let private = (0..100u32)
+        .find_map(|k| {
+            let directory = parent.join(format!(".curvhop-{}-{k}", std::process::id()));
+            std::fs::DirBuilder::new()
+                .mode(0o700)
+                .create(&directory)
+                .ok()
+                .map(|()| directory)
+        })
+        .ok_or_else(|| format!("cannot make a private directory in {}", parent.display()))?;
+    let staged = private.join("s");
+    let result = (|| {
+        let listener = UnixListener::bind(&staged)
+            .map_err(|error| format!("cannot listen at {}: {error}", path.display()))?;
+        std::fs::set_permissions(&staged, std::fs::Permissions::from_mode(0o600))
+            .map_err(|error| format!("cannot make {} owner-only: {error}", path.display()))?;
+        std::fs::rename(&staged, path)
+            .map_err(|error| format!("cannot listen at {}: {error}", path.display()))?;
+        Ok(listener)
+    })();
+    let _ = std::fs::remove_file(&staged);
+    let _ = std::fs::remove_dir(&private);
+    result
 }
 
 /// Remove the socket file if it is still the one this server made.

@@ -375,6 +375,29 @@ fn socket_is_owner_only_and_stale_sockets_are_replaced() {
         .permissions()
         .mode();
     assert_eq!(mode & 0o777, 0o600, "mode {mode:o}");
+    // It was bound owner-only in a private directory and renamed into
+    // place: the directory is gone, and the socket listens under its name.
+    // (Other tests of this process bind servers at the same time: look
+    // until there is a moment without any staging directory.)
+    let staging = format!(".curvhop-{}-", std::process::id());
+    let staged = || -> Vec<PathBuf> {
+        std::fs::read_dir(path.parent().expect("parent"))
+            .expect("socket directory")
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&staging))
+            .map(|e| e.path())
+            .collect()
+    };
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
+    while !staged().is_empty() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert!(
+        staged().is_empty(),
+        "staging directories left: {:?}",
+        staged()
+    );
+    std::os::unix::net::UnixStream::connect(&path).expect("the renamed socket listens");
     // A second server on a live socket is refused, the first keeps it.
     let error = IpiServer::new(&options(&name, 10.0), &water()).expect_err("in use");
     assert!(error.to_string().contains("in use"), "{error}");
