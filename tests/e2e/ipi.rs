@@ -392,11 +392,12 @@ fn ipi_s_own_python_driver_is_a_client_too() {
 }
 
 /// An i-PI client in plain Python (no ASE): energy −1 Ha and zero forces.
-/// Its first launch in a directory hangs at its sixth `GETFORCE`; later
-/// launches there (a marker file says so) answer every time.
-const HANG_ONCE_CLIENT: &str = r#"
+/// Mode `hang`: its first launch in a directory hangs at its sixth
+/// `GETFORCE`; later launches there (a marker file says so) answer every
+/// time. Mode `warn`: it prints CP2K's warning before its sixth answer.
+const TEST_CLIENT: &str = r#"
 import os, socket, struct, sys, time
-address = sys.argv[1]
+address, mode = sys.argv[1], sys.argv[2]
 if address.startswith("/"):
     s = socket.socket(socket.AF_UNIX)
     s.connect(address)
@@ -411,7 +412,7 @@ def receive(n):
             sys.exit(0)
         data += chunk
     return data
-hang = not os.path.exists("hung-once")
+hang = mode == "hang" and not os.path.exists("hung-once")
 open("hung-once", "w").close()
 have, n, answered = False, 0, 0
 while True:
@@ -427,6 +428,8 @@ while True:
         answered += 1
         if hang and answered == 6:
             time.sleep(3600)
+        if mode == "warn" and answered == 6:
+            print(" *** WARNING in qs_scf.F:601 :: SCF run NOT converged ***", flush=True)
         s.sendall(b"FORCEREADY".ljust(12) + struct.pack("<di", -1.0, n)
                   + bytes(8 * 3 * n) + bytes(72) + struct.pack("<i", 0))
         have = False
@@ -450,9 +453,9 @@ fn a_hung_launched_client_is_killed_and_launched_again() {
         let address = address.replace("{name}", &name);
         std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz"))
             .unwrap_or_else(|e| panic!("{e}"));
-        std::fs::write(dir.join("client.py"), HANG_ONCE_CLIENT).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(dir.join("client.py"), TEST_CLIENT).unwrap_or_else(|e| panic!("{e}"));
         let command = format!(
-            "exec {} {} {target}",
+            "exec {} {} {target} hang",
             python.display(),
             dir.join("client.py").display()
         );
@@ -482,4 +485,58 @@ fn a_hung_launched_client_is_killed_and_launched_again() {
             failed[0]
         );
     }
+}
+
+/// With `error_pattern`, an evaluation after which a launched client's log
+/// shows the pattern (here CP2K's silent SCF failure) fails, and only that
+/// step; the search goes on with the same client.
+#[test]
+fn an_error_pattern_in_a_launched_client_s_log_fails_that_evaluation() {
+    let Some(python) = python() else { return };
+    let dir = scratch("pattern");
+    let name = unique("pattern");
+    std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz")).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(dir.join("client.py"), TEST_CLIENT).unwrap_or_else(|e| panic!("{e}"));
+    let command = format!(
+        "exec {} {} {{address}} warn",
+        python.display(),
+        dir.join("client.py").display()
+    );
+    let config = format!(
+        "structure = \"ch4.extxyz\"\nseed = 3\n[potential]\nkind = \"ipi\"\naddress = \"unix:{name}\"\nclients = 1\ntimeout = 30.0\ncommand = \"{command}\"\nerror_pattern = \"SCF run NOT converged\"\n[search]\nsteps = 12\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
+    );
+    std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
+    let output = spawn_curvhop(
+        &["search", "run.toml", "--out", "out", "--quiet", "--json"],
+        &dir,
+    )
+    .wait_with_output()
+    .unwrap_or_else(|e| panic!("{e}"));
+    let summary = json(&output);
+    let engine = &summary["engine"];
+    assert_eq!(engine["flagged"], 1, "{engine}");
+    assert_eq!(engine["launched"], 1, "{engine}");
+    assert_eq!(summary["steps"], 12, "{summary}");
+    assert_eq!(summary["failed_steps"], 1, "{summary}");
+    let log = std::fs::read_to_string(dir.join("out/steps.jsonl")).unwrap_or_default();
+    let failed: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("SCF run NOT converged"))
+        .collect();
+    assert_eq!(failed.len(), 1, "{log}");
+    assert!(failed[0].contains("client.log"), "{}", failed[0]);
+    // Without the pattern the same client's answers all count.
+    let config = std::fs::read_to_string(dir.join("run.toml"))
+        .unwrap_or_default()
+        .replace("error_pattern = \"SCF run NOT converged\"\n", "");
+    std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
+    let output = spawn_curvhop(
+        &["search", "run.toml", "--out", "out2", "--quiet", "--json"],
+        &dir,
+    )
+    .wait_with_output()
+    .unwrap_or_else(|e| panic!("{e}"));
+    let summary = json(&output);
+    assert_eq!(summary["failed_steps"], 0, "{summary}");
+    assert_eq!(summary["engine"]["flagged"], 0, "{}", summary["engine"]);
 }

@@ -35,6 +35,7 @@ const GROUPS: &[(&str, Group)] = &[
     ("xtb", crate::xtb::run),
     ("search", crate::search::run),
     ("ipi", crate::ipi::run),
+    ("ipi-search", crate::ipi_search::run),
 ];
 
 /// Names of the benchmark groups.
@@ -182,7 +183,8 @@ pub fn run_peer(script: &str, args: &[&str]) -> Result<String> {
     Ok(String::from_utf8_lossy(&output.stdout).into_owned())
 }
 
-fn run_checked(command: &mut Command) -> Result<()> {
+/// Run `command`; an error when it cannot start or fails.
+pub fn run_checked(command: &mut Command) -> Result<()> {
     let status = command
         .status()
         .with_context(|| format!("starting {command:?}"))?;

@@ -13,6 +13,7 @@ mod bench;
 mod dic;
 mod internals;
 mod ipi;
+mod ipi_search;
 mod neighbours;
 mod paper;
 mod potentials;

@@ -65,7 +65,11 @@
 //! socket's NAME, `{port}` the TCP port, `{cwd}` the directory curvhop was
 //! started in. A launched client that gives no answer within `timeout` is
 //! killed (its process group, found from the connection's peer process)
-//! and started again like one that exited. The processes (and their
+//! and started again like one that exited. With `error_pattern`, the text a
+//! launched client writes to its `client.log` during an evaluation is
+//! searched for that pattern, and the evaluation fails when it is there
+//! (CP2K, e.g., sends the energy of an SCF that did not converge, and says
+//! so only in its output). The processes (and their
 //! children: each runs in a process group of its own) are ended when the
 //! server ends, after `EXIT`.
 
@@ -134,6 +138,11 @@ pub struct IpiOptions {
     /// The string sent with `INIT` to clients that ask for it (default empty).
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub init: String,
+    /// Text that, when a launched client writes it to its `client.log`
+    /// during an evaluation, makes that evaluation fail (e.g. CP2K's
+    /// `SCF run NOT converged`); needs `command`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_pattern: Option<String>,
 }
 
 fn one() -> usize {
@@ -153,6 +162,7 @@ impl IpiOptions {
             timeout: default_timeout(),
             command: None,
             init: String::new(),
+            error_pattern: None,
         }
     }
 }
@@ -303,9 +313,19 @@ enum Listener {
 struct Client {
     id: usize,
     stream: Stream,
-    /// The process group of the launched client this connection comes
-    /// from, if it comes from one (see [`launched_group`]).
-    group: Option<u32>,
+    /// The launched client this connection comes from, if it comes from
+    /// one (see [`launched_client`]).
+    launched: Option<Launched>,
+}
+
+/// A connection's launched client process.
+#[derive(Clone)]
+struct Launched {
+    /// Its process group (the shell's pid).
+    group: u32,
+    /// Its `client.log`, and how much of it has been looked at (bytes).
+    log: PathBuf,
+    seen: u64,
 }
 
 /// One client as the statistics show it.
@@ -350,6 +370,9 @@ pub struct IpiStatistics {
     /// Launched clients killed because they did not answer within the timeout.
     #[serde(default)]
     pub hung_killed: usize,
+    /// Evaluations failed because the client's log showed `error_pattern`.
+    #[serde(default)]
+    pub flagged: u64,
     /// Every client that connected, by id.
     pub clients: Vec<ClientStatistics>,
 }
@@ -373,8 +396,9 @@ struct Shared {
     statistics: Mutex<IpiStatistics>,
     /// The socket file's device and inode, to remove only our own.
     socket_file: Option<(u64, u64)>,
-    /// Process groups of the launched clients now running (the shells' pids).
-    launched_groups: Mutex<Vec<u32>>,
+    /// The launched clients now running: process group (the shell's pid)
+    /// and log file.
+    launched_groups: Mutex<Vec<(u32, PathBuf)>>,
 }
 
 /// Lock a mutex, taking over its data if a thread panicked with it held
@@ -439,6 +463,15 @@ impl IpiServer {
                 "timeout",
                 format!("{} s: must be positive and finite", options.timeout),
             ));
+        }
+        if options.error_pattern.is_some() && options.command.is_none() {
+            return Err(invalid(
+                "error_pattern",
+                "needs `command`: only the logs of clients curvhop launches are read".into(),
+            ));
+        }
+        if options.error_pattern.as_deref() == Some("") {
+            return Err(invalid("error_pattern", "is empty".into()));
         }
         if options.init.len() > MAX_EXTRA as usize {
             return Err(invalid("init", "longer than 1 MiB".into()));
@@ -834,7 +867,22 @@ impl Potential for IpiServer {
                         }
                     }
                     let id = client.id;
+                    let flagged = match (&self.shared.options.error_pattern, &mut client.launched) {
+                        (Some(pattern), Some(launched)) => log_shows(launched, pattern)
+                            .then(|| (pattern.clone(), launched.log.clone())),
+                        _ => None,
+                    };
                     self.give_back(client);
+                    if let Some((pattern, log)) = flagged {
+                        lock(&self.shared.statistics).flagged += 1;
+                        return Err(PotentialError::Engine {
+                            model: format!("{MODEL} (client {id})"),
+                            message: format!(
+                                "its output says `{pattern}` for this evaluation ({})",
+                                log.display()
+                            ),
+                        });
+                    }
                     if !energy.is_finite() || forces.iter().flatten().any(|f| !f.is_finite()) {
                         return Err(PotentialError::NonFinite {
                             model: format!("{MODEL} (client {id})"),
@@ -844,7 +892,7 @@ impl Potential for IpiServer {
                 }
                 Err(Fault::Timeout(what)) => {
                     let id = client.id;
-                    let group = client.group;
+                    let group = client.launched.as_ref().map(|l| l.group);
                     let reason = format!(
                         "{what} within the timeout of {} s",
                         self.shared.options.timeout
@@ -948,7 +996,7 @@ fn accept_loop(shared: &Shared, listener: &Listener) {
                 if blocking.is_err() {
                     continue;
                 }
-                let group = launched_group(shared, &stream);
+                let launched = launched_client(shared, &stream);
                 let id = {
                     let mut statistics = lock(&shared.statistics);
                     statistics.connections += 1;
@@ -967,7 +1015,11 @@ fn accept_loop(shared: &Shared, listener: &Listener) {
                 let mut pool = lock(&shared.pool);
                 pool.connected += 1;
                 pool.alone_since = None;
-                pool.idle.push_back(Client { id, stream, group });
+                pool.idle.push_back(Client {
+                    id,
+                    stream,
+                    launched,
+                });
                 drop(pool);
                 shared.available.notify_all();
             }
@@ -1030,6 +1082,11 @@ impl Slot {
         self.child = Some(child);
         self.started = Instant::now();
         Ok(())
+    }
+
+    /// The client's log file.
+    fn log(&self) -> PathBuf {
+        self.directory.join("client.log")
     }
 
     /// Whether the process has ended (or cannot be waited for).
@@ -1125,7 +1182,7 @@ fn launch_loop(shared: &Shared, mut slots: Vec<Slot>) {
                     lock(&shared.statistics).launched += 1;
                     // Known before it can connect, so that the acceptor knows it.
                     if let Some(child) = &slot.child {
-                        lock(&shared.launched_groups).push(child.id());
+                        lock(&shared.launched_groups).push((child.id(), slot.log()));
                     }
                 }
                 Err(error) => {
@@ -1144,18 +1201,19 @@ fn launch_loop(shared: &Shared, mut slots: Vec<Slot>) {
 fn publish_groups(shared: &Shared, slots: &[Slot]) {
     *lock(&shared.launched_groups) = slots
         .iter()
-        .filter_map(|slot| slot.child.as_ref().map(Child::id))
+        .filter_map(|slot| slot.child.as_ref().map(|c| (c.id(), slot.log())))
         .collect();
 }
 
-/// The process group of the launched client at the other end of `stream`,
-/// if it is one: from the peer's pid (SO_PEERCRED on a Unix socket; on TCP
-/// the process that holds the other end, found in `/proc`) and its group.
-fn launched_group(shared: &Shared, stream: &Stream) -> Option<u32> {
-    let groups = lock(&shared.launched_groups).clone();
-    if groups.is_empty() {
+/// The launched client at the other end of `stream`, if it is one: from
+/// the peer's pid (SO_PEERCRED on a Unix socket; on TCP the process that
+/// holds the other end, found in `/proc`) and its process group.
+fn launched_client(shared: &Shared, stream: &Stream) -> Option<Launched> {
+    let launched = lock(&shared.launched_groups).clone();
+    if launched.is_empty() {
         return None;
     }
+    let groups: Vec<u32> = launched.iter().map(|(group, _)| *group).collect();
     let pid = match stream {
         Stream::Unix(s) => {
             let pid = rustix::net::sockopt::socket_peercred(s).ok()?.pid;
@@ -1164,7 +1222,27 @@ fn launched_group(shared: &Shared, stream: &Stream) -> Option<u32> {
         Stream::Tcp(s) => tcp_peer_pid(s, &groups)?,
     };
     let group = process_group(pid)?;
-    groups.contains(&group).then_some(group)
+    let (_, log) = launched.into_iter().find(|(g, _)| *g == group)?;
+    // What the client wrote before its first evaluation is not an answer's.
+    let seen = std::fs::metadata(&log).map_or(0, |m| m.len());
+    Some(Launched { group, log, seen })
+}
+
+/// Whether `pattern` is in what `launched` wrote to its log since the last
+/// look (a pattern cut by the previous look's end is found too).
+fn log_shows(launched: &mut Launched, pattern: &str) -> bool {
+    use std::io::{Seek, SeekFrom};
+    let Ok(mut file) = std::fs::File::open(&launched.log) else {
+        return false;
+    };
+    let start = launched.seen.saturating_sub(pattern.len() as u64);
+    let mut text = Vec::new();
+    if file.seek(SeekFrom::Start(start)).is_err() || file.read_to_end(&mut text).is_err() {
+        return false;
+    }
+    launched.seen = start + text.len() as u64;
+    let needle = pattern.as_bytes();
+    !needle.is_empty() && text.windows(needle.len()).any(|w| w == needle)
 }
 
 /// The process group of process `pid`, from `/proc/PID/stat`.

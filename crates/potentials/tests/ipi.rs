@@ -583,3 +583,29 @@ fn spec_and_config_parse() {
             .expect_err("misspelt key");
     assert!(error.to_string().contains("client"), "{error}");
 }
+
+#[test]
+fn an_error_pattern_needs_launched_clients_and_some_text() {
+    let name = unique("pattern");
+    let error = IpiServer::new(
+        &IpiOptions {
+            error_pattern: Some("SCF run NOT converged".into()),
+            ..options(&name, 10.0)
+        },
+        &water(),
+    )
+    .expect_err("no command");
+    assert!(error.to_string().contains("error_pattern"), "{error}");
+    assert!(error.to_string().contains("command"), "{error}");
+    let error = IpiServer::new(
+        &IpiOptions {
+            error_pattern: Some(String::new()),
+            command: Some("true".into()),
+            ..options(&name, 10.0)
+        },
+        &water(),
+    )
+    .expect_err("empty pattern");
+    assert!(error.to_string().contains("is empty"), "{error}");
+    assert!(!socket_path(&name).exists());
+}
