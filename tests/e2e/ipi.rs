@@ -437,6 +437,51 @@ while True:
         break
 "#;
 
+/// A 12-step CH4 search over one launched [`TEST_CLIENT`] in `mode`
+/// (`target`: its address argument), with `potential` added to the
+/// `[potential]` table: the summary and the lines of `steps.jsonl`. The scratch directory is reused by a second call with
+/// the same `label` and another `out`.
+fn one_client_search(
+    python: &Path,
+    label: &str,
+    address: &str,
+    target: &str,
+    mode: &str,
+    potential: &str,
+    out: &str,
+) -> (serde_json::Value, Vec<String>) {
+    let dir = std::env::temp_dir().join(unique(label));
+    if out == "out" {
+        scratch(label);
+    }
+    let address = address.replace("{name}", &unique(label));
+    std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz")).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(dir.join("client.py"), TEST_CLIENT).unwrap_or_else(|e| panic!("{e}"));
+    let command = format!(
+        "exec {} {} {target} {mode}",
+        python.display(),
+        dir.join("client.py").display()
+    );
+    let config = format!(
+        "structure = \"ch4.extxyz\"\nseed = 3\n[potential]\nkind = \"ipi\"\naddress = \"{address}\"\nclients = 1\ncommand = \"{command}\"\n{potential}[search]\nsteps = 12\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
+    );
+    std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
+    let output = spawn_curvhop(
+        &["search", "run.toml", "--out", out, "--quiet", "--json"],
+        &dir,
+    )
+    .wait_with_output()
+    .unwrap_or_else(|e| panic!("{e}"));
+    let summary = json(&output);
+    assert_eq!(summary["steps"], 12, "{label}: {summary}");
+    let steps = std::fs::read_to_string(dir.join(out).join("steps.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .map(String::from)
+        .collect();
+    (summary, steps)
+}
+
 /// A launched client that hangs is killed after `timeout` and launched
 /// again; the evaluation's step fails with the reason and the search goes
 /// on with the new client (over a Unix socket and over TCP, where the
@@ -448,37 +493,22 @@ fn a_hung_launched_client_is_killed_and_launched_again() {
         ("hang-unix", "unix:{name}", "{address}"),
         ("hang-tcp", "tcp:0", "{address}:{port}"),
     ] {
-        let dir = scratch(label);
-        let name = unique(label);
-        let address = address.replace("{name}", &name);
-        std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz"))
-            .unwrap_or_else(|e| panic!("{e}"));
-        std::fs::write(dir.join("client.py"), TEST_CLIENT).unwrap_or_else(|e| panic!("{e}"));
-        let command = format!(
-            "exec {} {} {target} hang",
-            python.display(),
-            dir.join("client.py").display()
+        let (summary, steps) = one_client_search(
+            &python,
+            label,
+            address,
+            target,
+            "hang",
+            "timeout = 2.0\n",
+            "out",
         );
-        let config = format!(
-            "structure = \"ch4.extxyz\"\nseed = 3\n[potential]\nkind = \"ipi\"\naddress = \"{address}\"\nclients = 1\ntimeout = 2.0\ncommand = \"{command}\"\n[search]\nsteps = 12\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
-        );
-        std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
-        let output = spawn_curvhop(
-            &["search", "run.toml", "--out", "out", "--quiet", "--json"],
-            &dir,
-        )
-        .wait_with_output()
-        .unwrap_or_else(|e| panic!("{e}"));
-        let summary = json(&output);
+        let failed: Vec<&String> = steps.iter().filter(|l| l.contains("killed")).collect();
         let engine = &summary["engine"];
         assert_eq!(engine["launched"], 2, "{label}: {engine}");
         assert_eq!(engine["hung_killed"], 1, "{label}: {engine}");
         assert_eq!(engine["timeouts"], 1, "{label}: {engine}");
-        assert_eq!(summary["steps"], 12, "{label}: {summary}");
         assert_eq!(summary["failed_steps"], 1, "{label}: {summary}");
-        let log = std::fs::read_to_string(dir.join("out/steps.jsonl")).unwrap_or_default();
-        let failed: Vec<&str> = log.lines().filter(|l| l.contains("killed")).collect();
-        assert_eq!(failed.len(), 1, "{label}: {log}");
+        assert_eq!(failed.len(), 1, "{label}: {failed:?}");
         assert!(
             failed[0].contains("within the timeout of 2 s"),
             "{}",
@@ -489,54 +519,34 @@ fn a_hung_launched_client_is_killed_and_launched_again() {
 
 /// With `error_pattern`, an evaluation after which a launched client's log
 /// shows the pattern (here CP2K's silent SCF failure) fails, and only that
-/// step; the search goes on with the same client.
+/// step; the search goes on with the same client. Without the pattern the
+/// same client's answers all count.
 #[test]
 fn an_error_pattern_in_a_launched_client_s_log_fails_that_evaluation() {
     let Some(python) = python() else { return };
-    let dir = scratch("pattern");
-    let name = unique("pattern");
-    std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz")).unwrap_or_else(|e| panic!("{e}"));
-    std::fs::write(dir.join("client.py"), TEST_CLIENT).unwrap_or_else(|e| panic!("{e}"));
-    let command = format!(
-        "exec {} {} {{address}} warn",
-        python.display(),
-        dir.join("client.py").display()
-    );
-    let config = format!(
-        "structure = \"ch4.extxyz\"\nseed = 3\n[potential]\nkind = \"ipi\"\naddress = \"unix:{name}\"\nclients = 1\ntimeout = 30.0\ncommand = \"{command}\"\nerror_pattern = \"SCF run NOT converged\"\n[search]\nsteps = 12\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
-    );
-    std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
-    let output = spawn_curvhop(
-        &["search", "run.toml", "--out", "out", "--quiet", "--json"],
-        &dir,
-    )
-    .wait_with_output()
-    .unwrap_or_else(|e| panic!("{e}"));
-    let summary = json(&output);
+    let warning = "SCF run NOT converged";
+    let search = |potential: &str, out: &str| {
+        let (summary, steps) = one_client_search(
+            &python,
+            "pattern",
+            "unix:{name}",
+            "{address}",
+            "warn",
+            potential,
+            out,
+        );
+        let failed: Vec<String> = steps.into_iter().filter(|l| l.contains(warning)).collect();
+        (summary, failed)
+    };
+    let (summary, failed) = search(&format!("error_pattern = \"{warning}\"\n"), "out");
     let engine = &summary["engine"];
     assert_eq!(engine["flagged"], 1, "{engine}");
     assert_eq!(engine["launched"], 1, "{engine}");
-    assert_eq!(summary["steps"], 12, "{summary}");
     assert_eq!(summary["failed_steps"], 1, "{summary}");
-    let log = std::fs::read_to_string(dir.join("out/steps.jsonl")).unwrap_or_default();
-    let failed: Vec<&str> = log
-        .lines()
-        .filter(|l| l.contains("SCF run NOT converged"))
-        .collect();
-    assert_eq!(failed.len(), 1, "{log}");
+    assert_eq!(failed.len(), 1, "{failed:?}");
     assert!(failed[0].contains("client.log"), "{}", failed[0]);
-    // Without the pattern the same client's answers all count.
-    let config = std::fs::read_to_string(dir.join("run.toml"))
-        .unwrap_or_default()
-        .replace("error_pattern = \"SCF run NOT converged\"\n", "");
-    std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
-    let output = spawn_curvhop(
-        &["search", "run.toml", "--out", "out2", "--quiet", "--json"],
-        &dir,
-    )
-    .wait_with_output()
-    .unwrap_or_else(|e| panic!("{e}"));
-    let summary = json(&output);
+    let (summary, failed) = search("", "out2");
     assert_eq!(summary["failed_steps"], 0, "{summary}");
     assert_eq!(summary["engine"]["flagged"], 0, "{}", summary["engine"]);
+    assert!(failed.is_empty(), "{failed:?}");
 }
