@@ -4,7 +4,11 @@
 //! with two. Both runs start at the GFN1 minimum of `docs/engines` (so the
 //! start's relaxation is short and the steps are what is timed) and make
 //! the same steps: the speed-up is the 1-client wall time over the
-//! 2-client one, and the two runs' evaluations and minima must agree.
+//! 2-client one. The two runs must find the same minima (energies to
+//! 1e-4 eV); their evaluation counts may differ by a few, since each
+//! tblite process starts its SCF from its own previous density, so a
+//! client's answer depends on what it computed before by ~1e-8 eV, which
+//! can move where a relaxation stops below fmax.
 //!
 //! Steps per run: 20, or `CURVHOP_BENCH_IPI_STEPS`.
 
@@ -20,7 +24,8 @@ struct Run {
     wall: f64,
     evaluations: u64,
     per_client: Vec<u64>,
-    minima: String,
+    /// Energies of the minima (eV), in the store's order.
+    minima: Vec<f64>,
     failed: u64,
 }
 
@@ -59,17 +64,10 @@ fn search(program: &Path, python: &Path, clients: usize, steps: u64) -> Result<R
         .as_array()
         .map(|c| c.iter().filter_map(|c| c["evaluations"].as_u64()).collect())
         .unwrap_or_default();
-    let minima = std::fs::read_to_string(dir.join("out/minima.extxyz"))?
-        .lines()
-        .filter(|line| line.contains("energy="))
-        .map(|line| {
-            line.split_whitespace()
-                .filter(|w| w.starts_with("energy=") || w.starts_with("visits="))
-                .collect::<Vec<_>>()
-                .join(" ")
-        })
-        .collect::<Vec<_>>()
-        .join("; ");
+    let minima = atoms::io::read_file(&dir.join("out/minima.extxyz"))?
+        .iter()
+        .map(|m| m.energy().unwrap_or(f64::NAN))
+        .collect();
     Ok(Run {
         wall: summary["wall_seconds"].as_f64().unwrap_or(f64::NAN),
         evaluations: summary["energy_evaluations"].as_u64().unwrap_or(0),
@@ -98,11 +96,15 @@ pub fn run() -> Result<Vec<Row>> {
     let program = curvhop_program()?;
     let one = search(&program, &python, 1, steps)?;
     let two = search(&program, &python, 2, steps)?;
-    if one.evaluations != two.evaluations || one.minima != two.minima {
+    let same = one.minima.len() == two.minima.len()
+        && one
+            .minima
+            .iter()
+            .zip(&two.minima)
+            .all(|(a, b)| (a - b).abs() < 1e-4);
+    if !same {
         bail!(
-            "the 1- and 2-client runs differ: {} against {} evaluations, minima [{}] against [{}]",
-            one.evaluations,
-            two.evaluations,
+            "the 1- and 2-client runs found different minima: {:?} eV against {:?} eV",
             one.minima,
             two.minima
         );
@@ -121,9 +123,15 @@ pub fn run() -> Result<Vec<Row>> {
         });
     }
     rows.push(Row {
-        case,
+        case: case.clone(),
         code: "speed-up, 1 client's wall time / 2 clients'".into(),
         value: one.wall / two.wall,
+        unit: "×".into(),
+    });
+    rows.push(Row {
+        case,
+        code: "speed-up per evaluation, (wall / evaluations) 1 client / 2 clients".into(),
+        value: (one.wall / one.evaluations as f64) / (two.wall / two.evaluations as f64),
         unit: "×".into(),
     });
     Ok(rows)
