@@ -23,6 +23,7 @@ use atoms::InfoValue;
 use atoms::io::{to_extxyz_string, write_atomic, write_file_atomic};
 
 use crate::basin::{Checkpoint, Search, StepRecord};
+use crate::lock::{DirectoryLock, remove_stale_temporaries};
 use crate::observe::{Observer, ObserverError};
 use minima::store::Minimum;
 
@@ -79,12 +80,37 @@ pub enum OutputError {
         /// Lines present.
         found: u64,
     },
+    /// Another run holds the directory's lock ([`crate::lock`]).
+    #[error(
+        "{directory} is in use by another run{}; wait for it to end, or choose another --out",
+        holder.map_or_else(String::new, |pid| format!(" (pid {pid})"))
+    )]
+    Locked {
+        /// The search directory.
+        directory: PathBuf,
+        /// The holder's process id, as its lock file says.
+        holder: Option<u32>,
+    },
+    /// The output path exists but is not a directory.
+    #[error("{0}: not a directory; --out must name a directory (existing or new)")]
+    NotADirectory(PathBuf),
+    /// A write failed because the file system is full.
+    #[error(
+        "{0}: no space left on device; the last checkpoint is intact: free space, then continue with --resume"
+    )]
+    DiskFull(PathBuf),
 }
 
-fn io_error(path: &Path) -> impl Fn(io::Error) -> OutputError + '_ {
-    move |error| OutputError::Io {
-        path: path.to_path_buf(),
-        error,
+/// The error for an I/O failure on `path`; a full file system is [`OutputError::DiskFull`].
+pub(crate) fn io_error(path: &Path) -> impl Fn(io::Error) -> OutputError + '_ {
+    move |error| match error.kind() {
+        io::ErrorKind::StorageFull | io::ErrorKind::QuotaExceeded => {
+            OutputError::DiskFull(path.to_path_buf())
+        }
+        _ => OutputError::Io {
+            path: path.to_path_buf(),
+            error,
+        },
     }
 }
 
@@ -149,17 +175,28 @@ pub struct RunDirectory {
     uncommitted: u64,
     last_commit: Instant,
     frames: FrameCache,
+    /// Held as long as the directory is written.
+    _lock: DirectoryLock,
 }
 
 impl RunDirectory {
     /// A new search directory (must not hold a checkpoint), or an existing
     /// one to continue when `resume` is set. Steps and checkpoint are
-    /// committed as `commit` says and at the end.
+    /// committed as `commit` says and at the end. The directory is locked
+    /// ([`DirectoryLock`]) until the value is dropped, and temporary files
+    /// a killed run left are removed.
     pub fn open(directory: &Path, resume: bool, commit: GroupCommit) -> Result<Self, OutputError> {
+        if directory.exists() && !directory.is_dir() {
+            return Err(OutputError::NotADirectory(directory.to_path_buf()));
+        }
+        std::fs::create_dir_all(directory).map_err(io_error(directory))?;
+        // Locked before anything is looked at: a run writing here now would
+        // otherwise be seen half-way.
+        let lock = DirectoryLock::acquire(directory)?;
         if !resume && directory.join(CHECKPOINT_FILE).exists() {
             return Err(OutputError::Occupied(directory.to_path_buf()));
         }
-        std::fs::create_dir_all(directory).map_err(io_error(directory))?;
+        remove_stale_temporaries(directory)?;
         Ok(Self {
             directory: directory.to_path_buf(),
             steps_path: directory.join(STEPS_FILE),
@@ -170,6 +207,7 @@ impl RunDirectory {
             uncommitted: 0,
             last_commit: Instant::now(),
             frames: FrameCache::default(),
+            _lock: lock,
         })
     }
 
