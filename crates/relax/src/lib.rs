@@ -386,6 +386,20 @@ impl RelaxError {
         }
     }
 
+    /// Whether the model failed in this relaxation (in the first attempt or
+    /// in the fallback's): an error from the engine (a worker death or a
+    /// timeout included) or a NaN or infinite energy or force — not the
+    /// optimizer's own troubles (divergence, no downhill step, …).
+    pub fn is_engine_failure(&self) -> bool {
+        match self {
+            RelaxError::Potential { .. } | RelaxError::NonFinite { .. } => true,
+            RelaxError::FallbackFailed { first, error, .. } => {
+                first.is_engine_failure() || error.is_engine_failure()
+            }
+            _ => false,
+        }
+    }
+
     /// Whether a second optimizer, restarted from the same start, may succeed:
     /// the first ended on the energy's shape along its own path, not on the model.
     fn calls_for_fallback(&self) -> bool {

@@ -23,6 +23,7 @@ use rand::RngExt;
 use rand::rngs::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
+use crate::faults::DEFAULT_MAX_ENGINE_FAILURES;
 use crate::moves::TrialMove;
 use crate::observe::{Observer, ObserverError};
 use crate::rng::step_rng;
@@ -65,6 +66,20 @@ pub enum SearchError {
         /// The limit that was reached.
         limit: u32,
         /// The last step's reason.
+        last: String,
+    },
+    /// The model failed (an error, NaN, a panic) in this many steps in a
+    /// row (the outputs and checkpoint are written first, so the search can
+    /// resume); see [`crate::faults`].
+    #[error(
+        "the model failed in {count} consecutive steps (limit max_engine_failures = {limit}); the search stopped after writing its checkpoint: fix the engine, then continue with --resume; last error: {last}"
+    )]
+    EngineFailures {
+        /// Consecutive steps whose model failed.
+        count: u32,
+        /// The limit that was reached.
+        limit: u32,
+        /// The last step's error.
         last: String,
     },
 }
@@ -353,6 +368,11 @@ pub struct Checkpoint {
     /// before it was recorded.
     #[serde(default)]
     pub worker_deaths: u32,
+    /// Steps in a row, up to the last one done, whose model failed (see
+    /// [`Search::set_max_engine_failures`]); 0 in checkpoints written
+    /// before it was recorded.
+    #[serde(default)]
+    pub engine_failures: u32,
 }
 
 /// What the parallel part of a step hands to the merge.
@@ -375,29 +395,21 @@ struct Outcome {
     error: Option<String>,
     /// The model's worker process died during this step.
     worker_died: bool,
+    /// The model failed (an error, NaN) or the step panicked.
+    engine_failed: bool,
     /// The model's engine is unavailable: the round is not concluded.
     stop: Option<String>,
     seconds: f64,
     move_seconds: f64,
 }
 
-/// The immutable parts every walker's thread reads.
-struct Shared<'a> {
-    potential: &'a dyn Potential,
-    relax: &'a RelaxOptions,
-    molecules: &'a Molecules,
-    settings: &'a BasinSettings,
-    polish_fmax: f64,
-}
-
-impl Shared<'_> {
-    fn trial(&self, walker: &WalkerState, mover: &mut dyn TrialMove) -> Outcome {
-        let started = Instant::now();
-        let mut rng = step_rng(self.settings.seed, walker.index, walker.steps + 1);
-        let mut outcome = Outcome {
-            walker: walker.index,
-            rng: rng.clone(),
-            move_kind: mover.name().to_string(),
+impl Outcome {
+    /// Nothing done yet: walker `walker`'s step with `rng`, by the move `move_kind`.
+    fn new(walker: usize, rng: Xoshiro256PlusPlus, move_kind: String) -> Self {
+        Outcome {
+            walker,
+            rng,
+            move_kind,
             relaxed: None,
             classification: None,
             rejected_before_relax: false,
@@ -411,10 +423,44 @@ impl Shared<'_> {
             fallback: None,
             error: None,
             worker_died: false,
+            engine_failed: false,
             stop: None,
             seconds: 0.0,
             move_seconds: 0.0,
-        };
+        }
+    }
+}
+
+/// The immutable parts every walker's thread reads.
+struct Shared<'a> {
+    potential: &'a dyn Potential,
+    relax: &'a RelaxOptions,
+    molecules: &'a Molecules,
+    settings: &'a BasinSettings,
+    polish_fmax: f64,
+}
+
+impl Shared<'_> {
+    /// Walker `walker`'s step; a panic in it fails the step alone
+    /// ([`crate::faults`]): nothing of it is kept but the record.
+    fn trial(&self, walker: &WalkerState, mover: &mut dyn TrialMove) -> Outcome {
+        let started = Instant::now();
+        crate::faults::catch_panic(|| self.trial_unguarded(walker, &mut *mover)).unwrap_or_else(
+            |message| {
+                let rng = step_rng(self.settings.seed, walker.index, walker.steps + 1);
+                let mut outcome = Outcome::new(walker.index, rng, mover.name().to_string());
+                outcome.error = Some(format!("panic: {message}"));
+                outcome.engine_failed = true;
+                outcome.seconds = started.elapsed().as_secs_f64();
+                outcome
+            },
+        )
+    }
+
+    fn trial_unguarded(&self, walker: &WalkerState, mover: &mut dyn TrialMove) -> Outcome {
+        let started = Instant::now();
+        let mut rng = step_rng(self.settings.seed, walker.index, walker.steps + 1);
+        let mut outcome = Outcome::new(walker.index, rng.clone(), mover.name().to_string());
         let proposal = mover.propose(&walker.current, &mut rng);
         outcome.move_seconds = started.elapsed().as_secs_f64();
         match proposal {
@@ -463,6 +509,7 @@ impl Shared<'_> {
                     ) {
                         Err(error) => {
                             outcome.worker_died = error.is_worker_death();
+                            outcome.engine_failed = error.is_engine_failure();
                             if let RelaxError::FallbackFailed { fallback, .. } = &error {
                                 outcome.fallback = Some(*fallback);
                             }
@@ -523,6 +570,8 @@ pub struct Search<'p> {
     context: serde_json::Value,
     /// Steps in a row whose worker died, and the limit (see [`Search::set_max_worker_deaths`]).
     worker_deaths: (u32, u32),
+    /// Steps in a row whose model failed, and the limit (see [`Search::set_max_engine_failures`]).
+    engine_failures: (u32, u32),
 }
 
 impl<'p> Search<'p> {
@@ -554,6 +603,7 @@ impl<'p> Search<'p> {
             started: Instant::now(),
             context,
             worker_deaths: (0, DEFAULT_MAX_WORKER_DEATHS),
+            engine_failures: (0, DEFAULT_MAX_ENGINE_FAILURES),
         })
     }
 
@@ -602,6 +652,7 @@ impl<'p> Search<'p> {
             started: Instant::now(),
             context: checkpoint.context,
             worker_deaths: (checkpoint.worker_deaths, DEFAULT_MAX_WORKER_DEATHS),
+            engine_failures: (checkpoint.engine_failures, DEFAULT_MAX_ENGINE_FAILURES),
         })
     }
 
@@ -614,6 +665,14 @@ impl<'p> Search<'p> {
     /// fails the search.
     pub fn set_max_worker_deaths(&mut self, limit: u32) {
         self.worker_deaths.1 = limit;
+    }
+
+    /// Stop with [`SearchError::EngineFailures`] after `limit` consecutive
+    /// steps whose model failed or that panicked (default
+    /// [`DEFAULT_MAX_ENGINE_FAILURES`]; 0 never stops). The count goes on
+    /// across a resume (it is in the checkpoint).
+    pub fn set_max_engine_failures(&mut self, limit: u32) {
+        self.engine_failures.1 = limit;
     }
 
     /// The loop's settings.
@@ -711,6 +770,7 @@ impl<'p> Search<'p> {
             totals: self.totals.clone(),
             elapsed_seconds: self.wall_seconds(),
             worker_deaths: self.worker_deaths.0,
+            engine_failures: self.engine_failures.0,
         }
     }
 
@@ -991,8 +1051,14 @@ impl<'p> Search<'p> {
             for (offset, outcome) in outcomes.into_iter().enumerate() {
                 let step = self.steps_done + 1 + offset as u64;
                 let died = outcome.worker_died;
+                let failed = outcome.engine_failed;
                 let record = self.conclude(outcome, step)?;
                 self.worker_deaths.0 = if died { self.worker_deaths.0 + 1 } else { 0 };
+                self.engine_failures.0 = if failed {
+                    self.engine_failures.0 + 1
+                } else {
+                    0
+                };
                 records.push(record);
             }
             self.steps_done += active as u64;
@@ -1011,6 +1077,20 @@ impl<'p> Search<'p> {
                     .unwrap_or_default();
                 return Err(SearchError::WorkerDeaths {
                     count: deaths,
+                    limit,
+                    last,
+                });
+            }
+            let (failures, limit) = self.engine_failures;
+            if limit > 0 && failures >= limit {
+                Self::notify(observers, |o| o.finished(self))?;
+                let last = records
+                    .iter()
+                    .rev()
+                    .find_map(|r| r.error.clone())
+                    .unwrap_or_default();
+                return Err(SearchError::EngineFailures {
+                    count: failures,
                     limit,
                     last,
                 });

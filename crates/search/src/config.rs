@@ -13,6 +13,7 @@
 //! acceptance = "lowest"            # against the lowest minimum (the seed's rule) or "current"
 //! walkers = 1
 //! max_worker_deaths = 5            # stop after the model's worker died in 5 steps in a row
+//! max_engine_failures = 20         # stop after the model failed (error, NaN, panic) in 20 steps in a row
 //!
 //! [relax]                          # relax::RelaxOptions
 //! fmax = 0.025
@@ -137,6 +138,10 @@ pub struct SearchOptions {
     /// Stop (after writing the checkpoint) when the model's worker process
     /// died in this many consecutive steps; 0: never stop for that.
     pub max_worker_deaths: u32,
+    /// Stop (after writing the checkpoint) when the model failed (an engine
+    /// error, a NaN energy or force, a worker death or timeout, a panic) in
+    /// this many consecutive steps; 0: never stop for that.
+    pub max_engine_failures: u32,
     /// Group commit: most steps between two checkpoints.
     pub checkpoint_steps: u64,
 }
@@ -156,6 +161,7 @@ impl Default for SearchOptions {
             bond_tolerance: 0.5,
             checkpoint_seconds: 10.0,
             max_worker_deaths: crate::basin::DEFAULT_MAX_WORKER_DEATHS,
+            max_engine_failures: crate::faults::DEFAULT_MAX_ENGINE_FAILURES,
             checkpoint_steps: 10_000,
         }
     }
@@ -567,6 +573,7 @@ impl Config {
             context,
         )?;
         search.set_max_worker_deaths(self.search.max_worker_deaths);
+        search.set_max_engine_failures(self.search.max_engine_failures);
         Ok(search)
     }
 
@@ -585,6 +592,7 @@ impl Config {
             self.basin_settings(),
         )?;
         search.set_max_worker_deaths(self.search.max_worker_deaths);
+        search.set_max_engine_failures(self.search.max_engine_failures);
         Ok(search)
     }
 }

@@ -48,6 +48,7 @@
 
 pub mod basin;
 pub mod config;
+pub mod faults;
 pub mod lock;
 pub mod moves;
 pub mod observe;
