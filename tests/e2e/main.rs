@@ -7,6 +7,7 @@ mod energy;
 mod ipi;
 mod moves;
 mod relax;
+mod reliability;
 mod search;
 mod valence;
 mod version;

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use crate::common::curvhop;
 
 /// A fresh scratch directory for one test.
-fn scratch(name: &str) -> PathBuf {
+pub(crate) fn scratch(name: &str) -> PathBuf {
     let dir =
         std::env::temp_dir().join(format!("curvhop-e2e-search-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -23,12 +23,12 @@ fn repo_file(path: &str) -> PathBuf {
 }
 
 /// An LJ38 search config in `dir` (structure copied beside it), checkpoints every 0.05 s.
-fn lj38_config(dir: &Path, steps: u64) -> PathBuf {
+pub(crate) fn lj38_config(dir: &Path, steps: u64) -> PathBuf {
     lj38_config_committing(dir, steps, "checkpoint_seconds = 0.05")
 }
 
 /// An LJ38 search config in `dir` with `commit` (group-commit keys) in `[search]`.
-fn lj38_config_committing(dir: &Path, steps: u64, commit: &str) -> PathBuf {
+pub(crate) fn lj38_config_committing(dir: &Path, steps: u64, commit: &str) -> PathBuf {
     let structure = repo_file("examples/lj38_random.extxyz");
     if let Err(e) = std::fs::copy(&structure, dir.join("lj38.extxyz")) {
         panic!("{}: {e}", structure.display());
@@ -43,11 +43,11 @@ fn lj38_config_committing(dir: &Path, steps: u64, commit: &str) -> PathBuf {
     config
 }
 
-fn read(path: &Path) -> String {
+pub(crate) fn read(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn json(text: &str) -> serde_json::Value {
+pub(crate) fn json(text: &str) -> serde_json::Value {
     serde_json::from_str(text).unwrap_or_else(|e| panic!("{e}: {text}"))
 }
 
@@ -65,7 +65,7 @@ fn untimed(mut value: serde_json::Value) -> serde_json::Value {
 }
 
 /// Assert that two search directories hold the same results, timing aside.
-fn assert_same_outputs(a: &Path, b: &Path) {
+pub(crate) fn assert_same_outputs(a: &Path, b: &Path) {
     assert_eq!(
         read(&a.join("minima.extxyz")),
         read(&b.join("minima.extxyz"))
@@ -86,7 +86,7 @@ fn assert_same_outputs(a: &Path, b: &Path) {
     assert_eq!(lines(a), lines(b), "steps.jsonl");
 }
 
-fn run_ok(args: &[&str]) {
+pub(crate) fn run_ok(args: &[&str]) {
     let output = curvhop(args);
     assert!(
         output.status.success(),

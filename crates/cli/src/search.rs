@@ -122,11 +122,12 @@ impl Observer for Progress {
 
 /// Keys of `[search]` that may change between a run and its resumption:
 /// they change neither results nor the random streams.
-const FREE_ON_RESUME: [&str; 4] = [
+const FREE_ON_RESUME: [&str; 5] = [
     "steps",
     "checkpoint_seconds",
     "checkpoint_steps",
     "max_worker_deaths",
+    "max_engine_failures",
 ];
 
 /// `context` without the keys that may change on resume (also in checkpoints
@@ -178,19 +179,23 @@ fn differences(a: &serde_json::Value, b: &serde_json::Value, prefix: &str, out: 
     }
 }
 
-/// Set by the first Ctrl-C: the search stops after its round, writes its
-/// outputs and checkpoint and ends the model (an i-PI server sends its
-/// clients EXIT and removes its socket).
+/// Set by the first Ctrl-C (SIGINT), SIGTERM or SIGHUP: the search stops
+/// after its round, writes its outputs and checkpoint and ends the model
+/// (an i-PI server sends its clients EXIT and removes its socket).
 static STOP: AtomicBool = AtomicBool::new(false);
 
-/// Make Ctrl-C stop the search between rounds; a second one ends the program at once.
-fn stop_on_ctrl_c() {
+/// Make SIGINT, SIGTERM and SIGHUP stop the search between rounds (the
+/// `ctrlc` crate's `termination` feature); a second one ends the program at
+/// once, as a kill would (the last checkpoint stays, `--resume` continues).
+fn stop_on_signals() {
     // Fails only if a handler is set already (a second search in this process): keep that one.
     let _ = ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
             std::process::exit(130);
         }
-        eprintln!("curvhop: stopping after this round (Ctrl-C again to stop at once)");
+        eprintln!(
+            "curvhop: stopping after this round, with a checkpoint (Ctrl-C or SIGTERM again to stop at once)"
+        );
     });
 }
 
@@ -246,7 +251,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut directory = RunDirectory::open(&out, args.resume, config.search.group_commit())?;
     let show = !args.quiet && std::io::stderr().is_terminal();
     let mut progress = Progress::new(config.search.steps);
-    stop_on_ctrl_c();
+    stop_on_signals();
     let stop = &STOP;
     {
         let mut observers: Vec<&mut dyn Observer> = vec![&mut directory];
@@ -261,11 +266,13 @@ pub fn run(args: Args) -> Result<()> {
     if args.json {
         crate::print_stdout(&(serde_json::to_string_pretty(&summary)? + "\n"))?;
     }
-    if stop.load(Ordering::SeqCst) {
+    if stop.load(Ordering::SeqCst) && !search.is_done() {
         eprintln!(
-            "curvhop: interrupted after {} of {} steps; continue with --resume",
+            "curvhop: stopped after {} of {} steps, checkpoint written; continue with: curvhop search {} --out {} --resume",
             search.steps_done(),
-            config.search.steps
+            config.search.steps,
+            args.config.display(),
+            out.display()
         );
     }
     if !args.quiet {

@@ -1,0 +1,340 @@
+//! Issue 14: `curvhop search` under signals, on bad or full output places,
+//! and with two runs on one directory.
+//!
+//! The tests that mount a file system (a small tmpfs that fills up, a
+//! read-only one) need root; without it they print why they are skipped,
+//! and `CURVHOP_REQUIRE_ROOT=1` turns the skip into a failure.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::curvhop;
+use crate::search::{assert_same_outputs, json, lj38_config, read, run_ok, scratch};
+
+/// `curvhop search CONFIG --out OUT --quiet [--resume]` started in the background.
+fn spawn_search(config: &Path, out: &Path, resume: bool) -> Child {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_curvhop-under-test"));
+    command.args([
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        out.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+    if resume {
+        command.arg("--resume");
+    }
+    command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The checkpoint's `steps_done` in `out` (0 while there is none).
+fn steps_done(out: &Path) -> u64 {
+    std::fs::read_to_string(out.join("checkpoint.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["steps_done"].as_u64())
+        .unwrap_or(0)
+}
+
+/// Wait until `out` has a checkpoint of at least `steps` steps.
+fn wait_for_checkpoint(out: &Path, steps: u64) {
+    let started = Instant::now();
+    while steps_done(out) < steps {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "search did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Send `signal` (e.g. `TERM`) to `child` with kill(1).
+fn signal(child: &Child, signal: &str) {
+    let status = Command::new("kill")
+        .args([format!("-{signal}"), child.id().to_string()])
+        .status()
+        .unwrap_or_else(|e| panic!("kill: {e}"));
+    assert!(status.success(), "kill -{signal} {}", child.id());
+}
+
+fn finish(child: Child) -> Output {
+    child.wait_with_output().unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn sigint_and_sigterm_stop_at_a_round_with_a_checkpoint_and_say_how_to_resume() {
+    let dir = scratch("signals");
+    let steps = 400;
+    let config = lj38_config(&dir, steps);
+    let c = config.to_str().unwrap_or("");
+    let whole = dir.join("whole");
+    run_ok(&[
+        "search",
+        c,
+        "--out",
+        whole.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+    for name in ["INT", "TERM"] {
+        let out = dir.join(format!("stopped-{name}"));
+        let child = spawn_search(&config, &out, false);
+        wait_for_checkpoint(&out, 20);
+        signal(&child, name);
+        let output = finish(child);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(output.status.success(), "SIG{name}: {stderr}");
+        let done = steps_done(&out);
+        assert!(
+            done < steps,
+            "SIG{name}: the run finished before the signal; nothing was tested"
+        );
+        // A clean stop commits at the round it stopped at: the log has one
+        // line per checkpointed step, none beyond.
+        let lines = read(&out.join("steps.jsonl")).lines().count() as u64;
+        assert_eq!(lines, done + 1, "SIG{name}");
+        assert!(
+            stderr.contains(&format!("stopped after {done} of {steps} steps"))
+                && stderr.contains("--resume")
+                && stderr.contains(&out.display().to_string()),
+            "SIG{name}: {stderr}"
+        );
+        run_ok(&[
+            "search",
+            c,
+            "--out",
+            out.to_str().unwrap_or(""),
+            "--resume",
+            "--quiet",
+        ]);
+        assert_same_outputs(&whole, &out);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_second_run_on_a_directory_in_use_is_refused_and_a_killed_runs_lock_is_no_obstacle() {
+    let dir = scratch("lock");
+    let config = lj38_config(&dir, 100_000);
+    let c = config.to_str().unwrap_or("");
+    let out = dir.join("out");
+    let mut first = spawn_search(&config, &out, false);
+    wait_for_checkpoint(&out, 1);
+    for resume in [false, true] {
+        let mut args = vec!["search", c, "--out", out.to_str().unwrap_or(""), "--quiet"];
+        if resume {
+            args.push("--resume");
+        }
+        let second = curvhop(&args);
+        let stderr = String::from_utf8_lossy(&second.stderr);
+        assert_eq!(second.status.code(), Some(1), "resume {resume}: {stderr}");
+        assert!(
+            stderr.contains(&out.display().to_string())
+                && stderr.contains("in use by another run")
+                && stderr.contains(&format!("pid {}", first.id())),
+            "resume {resume}: {stderr}"
+        );
+    }
+    let lines = read(&out.join("steps.jsonl")).lines().count();
+    assert!(lines >= 2, "the first run went on writing");
+    first.kill().unwrap_or_else(|e| panic!("{e}")); // SIGKILL
+    let _ = first.wait();
+    assert!(out.join(".lock").exists(), "the lock file stays behind");
+    // The kernel dropped the lock with the process: a resume may run.
+    let resumed = curvhop(&[
+        "search",
+        c,
+        "--out",
+        out.to_str().unwrap_or(""),
+        "--resume",
+        "--quiet",
+        "--steps",
+        &(steps_done(&out) + 4).to_string(),
+    ]);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_out_that_is_a_file_is_refused_before_the_first_step() {
+    let dir = scratch("out-file");
+    let config = lj38_config(&dir, 4);
+    let file = dir.join("taken");
+    std::fs::write(&file, "not a directory\n").unwrap_or_else(|e| panic!("{e}"));
+    let output = curvhop(&[
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        file.to_str().unwrap_or(""),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&file.display().to_string()) && stderr.contains("not a directory"),
+        "{stderr}"
+    );
+    assert_eq!(read(&file), "not a directory\n");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Whether this process may mount file systems (root); prints why not, or
+/// panics when `CURVHOP_REQUIRE_ROOT=1`.
+fn can_mount(test: &str) -> bool {
+    let uid = Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    if uid == "0" {
+        return true;
+    }
+    if std::env::var("CURVHOP_REQUIRE_ROOT").is_ok_and(|v| v == "1") {
+        panic!("CURVHOP_REQUIRE_ROOT=1 but {test} runs as uid {uid:?}, not root");
+    }
+    use std::io::Write as _;
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED {test}: mounting a tmpfs needs root (uid {uid:?}); set CURVHOP_REQUIRE_ROOT=1 to fail instead"
+    );
+    false
+}
+
+/// A tmpfs mounted at a directory for one test, unmounted when dropped.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(at: &Path, options: &str) -> Self {
+        std::fs::create_dir_all(at).unwrap_or_else(|e| panic!("{}: {e}", at.display()));
+        let status = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", options, "tmpfs"])
+            .arg(at)
+            .status()
+            .unwrap_or_else(|e| panic!("mount: {e}"));
+        assert!(
+            status.success(),
+            "mount -t tmpfs -o {options} at {}",
+            at.display()
+        );
+        Self(at.to_path_buf())
+    }
+
+    fn remount(&self, options: &str) {
+        let status = Command::new("mount")
+            .args(["-o", &format!("remount,{options}")])
+            .arg(&self.0)
+            .status()
+            .unwrap_or_else(|e| panic!("mount: {e}"));
+        assert!(status.success(), "remount {options}");
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn an_unwritable_out_is_refused_before_the_first_step() {
+    if !can_mount("an_unwritable_out_is_refused_before_the_first_step") {
+        return;
+    }
+    let dir = scratch("out-readonly");
+    let config = lj38_config(&dir, 4);
+    let place = dir.join("readonly");
+    let mount = Tmpfs::mount(&place, "ro,size=1m");
+    for out in [place.clone(), place.join("new")] {
+        let output = curvhop(&[
+            "search",
+            config.to_str().unwrap_or(""),
+            "--out",
+            out.to_str().unwrap_or(""),
+        ]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains(&out.display().to_string()) && stderr.contains("Read-only file system"),
+            "{stderr}"
+        );
+    }
+    drop(mount);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A run on a 1 MiB tmpfs fills it: it stops with an error saying the disk
+/// is full and naming the file, the last checkpoint and the minima file are
+/// readable, and once the file system is larger `--resume` ends with the
+/// files of a run that never ran out of space.
+#[test]
+fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
+    if !can_mount("a_full_disk_stops_the_search_resumably_and_loses_no_minimum") {
+        return;
+    }
+    let dir = scratch("disk-full");
+    let steps = 400;
+    let config = lj38_config(&dir, steps);
+    let c = config.to_str().unwrap_or("");
+    let whole = dir.join("whole");
+    run_ok(&[
+        "search",
+        c,
+        "--out",
+        whole.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+    let place = dir.join("small");
+    let mount = Tmpfs::mount(&place, "size=1m");
+    let out = place.join("out");
+    let full = curvhop(&["search", c, "--out", out.to_str().unwrap_or(""), "--quiet"]);
+    let stderr = String::from_utf8_lossy(&full.stderr);
+    assert_eq!(full.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("no space left on device")
+            && stderr.contains(&out.display().to_string())
+            && stderr.contains("--resume"),
+        "{stderr}"
+    );
+    let checkpoint = json(&read(&out.join("checkpoint.json")));
+    let done = checkpoint["steps_done"].as_u64().unwrap_or(steps);
+    assert!(done < steps, "the disk did not fill; nothing was tested");
+    let committed = checkpoint["minima"].as_array().map_or(0, Vec::len);
+    let minima = curvhop_atoms::io::read_file(&out.join("minima.extxyz"))
+        .unwrap_or_else(|e| panic!("minima.extxyz after the full disk: {e}"));
+    // The minima file is written before the checkpoint in each commit: it
+    // holds at least the checkpoint's minima, each complete.
+    assert!(
+        minima.len() >= committed && committed > 1,
+        "{} minima in the file, {committed} in the checkpoint",
+        minima.len()
+    );
+    assert!(
+        minima
+            .iter()
+            .all(|m| m.energy().is_some_and(f64::is_finite))
+    );
+    eprintln!(
+        "disk full after {done} committed steps of {steps}: {committed} minima committed, {} in minima.extxyz; {}",
+        minima.len(),
+        stderr.trim()
+    );
+    mount.remount("size=64m");
+    run_ok(&[
+        "search",
+        c,
+        "--out",
+        out.to_str().unwrap_or(""),
+        "--resume",
+        "--quiet",
+    ]);
+    assert_same_outputs(&whole, &out);
+    drop(mount);
+    let _ = std::fs::remove_dir_all(&dir);
+}
