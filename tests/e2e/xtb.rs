@@ -614,3 +614,168 @@ fn two_walkers_with_workers_give_the_in_process_steps() {
     assert_eq!(isolated, step_lines(&directory.join("in_process")));
     let _ = std::fs::remove_dir_all(&directory);
 }
+
+/// Issue 14: a worker that hangs (the test hook `CURVHOP_WORKER_HANG_AT`)
+/// is killed at `[potential] timeout`; that step alone fails, with the
+/// timeout named, and the search finishes as the undisturbed one, one
+/// failed step more.
+#[test]
+fn a_hanging_worker_costs_one_step_at_the_timeout() {
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let config = glycine_search(&directory, 8, "");
+    let text = std::fs::read_to_string(&config).unwrap_or_default();
+    let text = text.replace(
+        "method = \"gfnff\"\n",
+        "method = \"gfnff\"\ntimeout = 2.0\n",
+    );
+    if let Err(error) = std::fs::write(&config, text) {
+        panic!("{}: {error}", config.display());
+    }
+    let config = config.to_str().unwrap_or_default();
+    let undisturbed = curvhop_in(
+        &directory,
+        &["search", config, "--out", "a", "--quiet"],
+        &[],
+    );
+    assert!(
+        undisturbed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&undisturbed.stderr)
+    );
+    let reference = step_lines(&directory.join("a"));
+    let evaluations = |line: &serde_json::Value| line["energy_evaluations"].as_u64().unwrap_or(0);
+    // The victim: the first step after the start with a few evaluations.
+    let victim = (1..reference.len())
+        .find(|&k| reference[k]["error"].is_null() && evaluations(&reference[k]) >= 4)
+        .unwrap_or_else(|| panic!("no step to hang in: {reference:?}"));
+    let before: u64 = reference[..victim].iter().map(evaluations).sum();
+    let marker = directory.join("hung");
+    let hook = format!("{}:{}", before + 2, marker.display());
+    let disturbed = curvhop_in(
+        &directory,
+        &["search", config, "--out", "b", "--quiet"],
+        &[("CURVHOP_WORKER_HANG_AT", &hook)],
+    );
+    assert!(
+        disturbed.status.success(),
+        "the search finishes: {}",
+        String::from_utf8_lossy(&disturbed.stderr)
+    );
+    assert!(marker.exists(), "the hook fired");
+    let lines = step_lines(&directory.join("b"));
+    assert_eq!(lines.len(), reference.len());
+    let failed: Vec<usize> = (0..lines.len())
+        .filter(|&k| !lines[k]["error"].is_null() && reference[k]["error"].is_null())
+        .collect();
+    assert_eq!(failed, vec![victim], "only the hung step fails");
+    let error = lines[victim]["error"].as_str().unwrap_or_default();
+    assert!(
+        error.contains("timeout of 2 s") && error.contains("killed by curvhop"),
+        "step {victim}: {error}"
+    );
+    let (a, b) = (
+        summary_of(&directory.join("a")),
+        summary_of(&directory.join("b")),
+    );
+    assert_eq!(
+        b["failed_steps"].as_u64(),
+        a["failed_steps"].as_u64().map(|f| f + 1)
+    );
+    assert_eq!(a["steps"], b["steps"]);
+    let _ = std::fs::remove_dir_all(&directory);
+}
+
+/// A GFN2 search of methane with Cartesian moves of 0.5 Å and an SCF
+/// limit of 8 iterations: the start converges, stretched trials do not.
+fn methane_scf_search(directory: &Path, name: &str, extra_search: &str) -> PathBuf {
+    let structure = data("methane.extxyz");
+    if let Err(error) = std::fs::copy(&structure, directory.join("methane.extxyz")) {
+        panic!("{}: {error}", structure.display());
+    }
+    let config = directory.join(format!("{name}.toml"));
+    let text = format!(
+        "structure = \"methane.extxyz\"\nseed = 1\n[potential]\nkind = \"xtb\"\nmethod = \"gfn2\"\n\
+         max_iterations = 8\n[search]\nsteps = 10\ntemperature = 300.0\ncheckpoint_seconds = 0.05\n\
+         {extra_search}\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.5\n"
+    );
+    if let Err(error) = std::fs::write(&config, text) {
+        panic!("{}: {error}", config.display());
+    }
+    config
+}
+
+/// Issue 14: xtb's real SCF non-convergence fails the steps it happens in
+/// and the search goes on; with `max_engine_failures = 3` three in a row
+/// stop it, resumably, naming the SCF error, and the resumed run ends as
+/// the run without a limit.
+#[test]
+fn xtb_scf_failures_cost_their_steps_and_too_many_in_a_row_stop_the_search() {
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let whole = methane_scf_search(&directory, "whole", "max_engine_failures = 0");
+    let whole = whole.to_str().unwrap_or_default();
+    let output = curvhop_in(
+        &directory,
+        &["search", whole, "--out", "whole", "--quiet"],
+        &[],
+    );
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let lines = step_lines(&directory.join("whole"));
+    let scf_failed = |line: &serde_json::Value| {
+        line["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("did not converge") && e.contains("max_iterations = 8"))
+    };
+    let failed: Vec<usize> = (1..lines.len())
+        .filter(|&k| scf_failed(&lines[k]))
+        .collect();
+    assert!(!failed.is_empty(), "no SCF failed; nothing was tested");
+    assert_eq!(
+        summary_of(&directory.join("whole"))["failed_steps"].as_u64(),
+        Some(failed.len() as u64)
+    );
+    // The step at which the third failure in a row comes.
+    let third = (3..lines.len())
+        .find(|&k| (k - 2..=k).all(|j| scf_failed(&lines[j])))
+        .unwrap_or_else(|| panic!("no three SCF failures in a row: {failed:?}"));
+    let limited = methane_scf_search(&directory, "limited", "max_engine_failures = 3");
+    let limited = limited.to_str().unwrap_or_default();
+    let stopped = curvhop_in(
+        &directory,
+        &["search", limited, "--out", "parts", "--quiet"],
+        &[],
+    );
+    let stderr = String::from_utf8_lossy(&stopped.stderr);
+    assert_eq!(stopped.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("3 consecutive steps")
+            && stderr.contains("max_engine_failures = 3")
+            && stderr.contains("did not converge")
+            && stderr.contains("--resume"),
+        "{stderr}"
+    );
+    let summary = summary_of(&directory.join("parts"));
+    assert_eq!(summary["steps"].as_u64(), Some(third as u64));
+    // The limit may change on --resume: without one the run ends as the whole.
+    let resumed = curvhop_in(
+        &directory,
+        &["search", whole, "--out", "parts", "--resume", "--quiet"],
+        &[],
+    );
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    crate::search::assert_same_outputs(&directory.join("whole"), &directory.join("parts"));
+    let _ = std::fs::remove_dir_all(&directory);
+}

@@ -51,9 +51,11 @@
 //! threads' calls interleave. The price is a worker start (loading libxtb)
 //! per thread: the search starts its walkers' threads anew in each round.
 //!
-//! **Test hook.** `CURVHOP_WORKER_SEGV_AT=N` makes a worker raise a real
+//! **Test hooks.** `CURVHOP_WORKER_SEGV_AT=N` makes a worker raise a real
 //! SIGSEGV at its N-th evaluation; `N:PATH` does so only while `PATH` does
 //! not exist, creating it first, so that exactly one worker dies.
+//! `CURVHOP_WORKER_HANG_AT` (same values) makes it hang there instead,
+//! never answering, as an engine stuck in a loop (for `timeout`).
 
 // Raising a real signal and keeping fd 1 for the protocol need libc.
 #![allow(unsafe_code)]
@@ -80,6 +82,9 @@ pub const MAGIC: &[u8; 4] = b"CHW1";
 
 /// The environment variable of the test hook (see the module docs).
 pub const SEGV_VARIABLE: &str = "CURVHOP_WORKER_SEGV_AT";
+
+/// The environment variable of the hang test hook (see the module docs).
+pub const HANG_VARIABLE: &str = "CURVHOP_WORKER_HANG_AT";
 
 /// The worker's stderr file in its scratch directory.
 const STDERR_FILE: &str = "stderr.txt";
@@ -648,9 +653,10 @@ pub enum WorkerError {
     Protocol(String),
 }
 
-/// The test hook's setting: the evaluation to crash at and the optional marker file.
-fn segv_hook() -> Result<Option<(usize, Option<PathBuf>)>, WorkerError> {
-    let Some(value) = std::env::var_os(SEGV_VARIABLE) else {
+/// A test hook's setting (`variable` is [`SEGV_VARIABLE`] or
+/// [`HANG_VARIABLE`]): the evaluation to act at and the optional marker file.
+fn hook_setting(variable: &str) -> Result<Option<(usize, Option<PathBuf>)>, WorkerError> {
+    let Some(value) = std::env::var_os(variable) else {
         return Ok(None);
     };
     let value = value.to_string_lossy().into_owned();
@@ -660,7 +666,7 @@ fn segv_hook() -> Result<Option<(usize, Option<PathBuf>)>, WorkerError> {
     };
     let count = count.trim().parse().map_err(|_| {
         WorkerError::Protocol(format!(
-            "{SEGV_VARIABLE}={value}: expected N or N:PATH with N a positive integer"
+            "{variable}={value}: expected N or N:PATH with N a positive integer"
         ))
     })?;
     Ok(Some((count, marker)))
@@ -671,7 +677,8 @@ pub fn serve(input: impl Read, output: impl Write) -> Result<(), WorkerError> {
     let mut input = BufReader::new(input);
     let mut output = BufWriter::new(output);
     let io = |error: io::Error| WorkerError::Io(error.to_string());
-    let hook = segv_hook()?;
+    let hook = hook_setting(SEGV_VARIABLE)?;
+    let hang = hook_setting(HANG_VARIABLE)?;
     let mut magic = [0u8; 4];
     input.read_exact(&mut magic).map_err(io)?;
     if &magic != MAGIC {
@@ -717,6 +724,15 @@ pub fn serve(input: impl Read, output: impl Write) -> Result<(), WorkerError> {
                 {
                     crash_unless_marked(marker.as_deref());
                 }
+                if let Some((at, marker)) = &hang
+                    && evaluations == *at
+                    && first_time(marker.as_deref())
+                {
+                    eprintln!("{HANG_VARIABLE}: hanging");
+                    loop {
+                        std::thread::sleep(std::time::Duration::from_secs(3600));
+                    }
+                }
                 forces.clear();
                 forces.resize(structure.len(), [0.0; 3]);
                 match model.energy_forces(&structure, &mut forces) {
@@ -738,13 +754,23 @@ pub fn serve(input: impl Read, output: impl Write) -> Result<(), WorkerError> {
     }
 }
 
+/// Whether a test hook acts: always without a marker; with one, only while
+/// it does not exist (then it is created, so the hook acts once).
+fn first_time(marker: Option<&Path>) -> bool {
+    match marker {
+        None => true,
+        Some(marker) if marker.exists() => false,
+        Some(marker) => {
+            let _ = std::fs::write(marker, b"worker hook acted here\n");
+            true
+        }
+    }
+}
+
 /// The test hook: raise SIGSEGV, unless `marker` exists (then create it first).
 fn crash_unless_marked(marker: Option<&Path>) {
-    if let Some(marker) = marker {
-        if marker.exists() {
-            return;
-        }
-        let _ = std::fs::write(marker, b"worker crashed here\n");
+    if !first_time(marker) {
+        return;
     }
     eprintln!("{SEGV_VARIABLE}: raising SIGSEGV");
     // Rust's runtime handles SIGSEGV (to report stack overflows) and returns
