@@ -8,8 +8,13 @@
 //!
 //! `cargo xtask bench-paper` runs the seed paper's tables and figures and
 //! writes them beside the paper's numbers (`docs/paper`).
+//!
+//! `cargo xtask crash` kills a search with SIGKILL at seeded random
+//! instants, resumes it each time and compares the end with an
+//! uninterrupted run (see `crash.rs`).
 
 mod bench;
+mod crash;
 mod dic;
 mod internals;
 mod ipi;
@@ -31,10 +36,11 @@ fn main() -> Result<()> {
     match task.as_deref() {
         Some("bench") => bench::run(&rest),
         Some("bench-paper") => paper::run(&rest),
-        Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper"),
+        Some("crash") => crash::run(&rest),
+        Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper, crash"),
         None => {
             println!(
-                "usage: cargo xtask bench [GROUP...]   groups: {}\n       cargo xtask bench-paper [--help]",
+                "usage: cargo xtask bench [GROUP...]   groups: {}\n       cargo xtask bench-paper [--help]\n       cargo xtask crash [--help]",
                 bench::group_names().join(", ")
             );
             Ok(())
