@@ -62,24 +62,43 @@ fn signal(child: &Child, signal: &str) {
     assert!(status.success(), "kill -{signal} {}", child.id());
 }
 
+/// A scratch directory `name` with an LJ38 config of `steps` steps and the
+/// search run uninterrupted into `DIR/whole`: (directory, config, whole).
+fn uninterrupted(name: &str, steps: u64) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(name);
+    let config = lj38_config(&dir, steps);
+    let whole = dir.join("whole");
+    run_ok(&[
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        whole.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+    (dir, config, whole)
+}
+
+/// `curvhop search CONFIG --out OUT --resume` to the end gives `whole`'s files.
+fn resume_to_the_uninterrupted_outputs(config: &Path, out: &Path, whole: &Path) {
+    run_ok(&[
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        out.to_str().unwrap_or(""),
+        "--resume",
+        "--quiet",
+    ]);
+    assert_same_outputs(whole, out);
+}
+
 fn finish(child: Child) -> Output {
     child.wait_with_output().unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[test]
 fn sigint_and_sigterm_stop_at_a_round_with_a_checkpoint_and_say_how_to_resume() {
-    let dir = scratch("signals");
     let steps = 400;
-    let config = lj38_config(&dir, steps);
-    let c = config.to_str().unwrap_or("");
-    let whole = dir.join("whole");
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
+    let (dir, config, whole) = uninterrupted("signals", steps);
     for name in ["INT", "TERM"] {
         let out = dir.join(format!("stopped-{name}"));
         let child = spawn_search(&config, &out, false);
@@ -103,15 +122,7 @@ fn sigint_and_sigterm_stop_at_a_round_with_a_checkpoint_and_say_how_to_resume() 
                 && stderr.contains(&out.display().to_string()),
             "SIG{name}: {stderr}"
         );
-        run_ok(&[
-            "search",
-            c,
-            "--out",
-            out.to_str().unwrap_or(""),
-            "--resume",
-            "--quiet",
-        ]);
-        assert_same_outputs(&whole, &out);
+        resume_to_the_uninterrupted_outputs(&config, &out, &whole);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -163,46 +174,76 @@ fn a_second_run_on_a_directory_in_use_is_refused_and_a_killed_runs_lock_is_no_ob
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `curvhop search CONFIG --out OUT` fails (exit code 1) with an error
+/// naming `out` and saying `reason`, and writes no steps log.
+fn assert_refused(config: &Path, out: &Path, reason: &str) {
+    let output = curvhop(&[
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        out.to_str().unwrap_or(""),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&out.display().to_string()) && stderr.contains(reason),
+        "{stderr}"
+    );
+    assert!(!out.join("steps.jsonl").exists(), "no step was made");
+}
+
 #[test]
 fn an_out_that_is_a_file_is_refused_before_the_first_step() {
     let dir = scratch("out-file");
     let config = lj38_config(&dir, 4);
     let file = dir.join("taken");
     std::fs::write(&file, "not a directory\n").unwrap_or_else(|e| panic!("{e}"));
-    let output = curvhop(&[
-        "search",
-        config.to_str().unwrap_or(""),
-        "--out",
-        file.to_str().unwrap_or(""),
-    ]);
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.contains(&file.display().to_string()) && stderr.contains("not a directory"),
-        "{stderr}"
-    );
+    assert_refused(&config, &file, "not a directory");
     assert_eq!(read(&file), "not a directory\n");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Whether this process may mount file systems (root); prints why not, or
-/// panics when `CURVHOP_REQUIRE_ROOT=1`.
+/// Whether this process may mount a tmpfs (root, and a system that lets
+/// it: a container may not); prints why not, or panics when
+/// `CURVHOP_REQUIRE_ROOT=1`.
 fn can_mount(test: &str) -> bool {
     let uid = Command::new("id")
         .arg("-u")
         .output()
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_default();
-    if uid == "0" {
+    let reason = if uid == "0" {
+        let probe = scratch(&format!("mount-probe-{test}"));
+        let mounted = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
+            .arg(&probe)
+            .output();
+        let reason = match mounted {
+            Ok(output) if output.status.success() => {
+                let _ = Command::new("umount").arg(&probe).status();
+                None
+            }
+            Ok(output) => Some(format!(
+                "mount -t tmpfs failed: {}",
+                String::from_utf8_lossy(&output.stderr).trim()
+            )),
+            Err(error) => Some(format!("mount could not be run: {error}")),
+        };
+        let _ = std::fs::remove_dir_all(&probe);
+        reason
+    } else {
+        Some(format!("mounting a tmpfs needs root (uid {uid:?})"))
+    };
+    let Some(reason) = reason else {
         return true;
-    }
+    };
     if std::env::var("CURVHOP_REQUIRE_ROOT").is_ok_and(|v| v == "1") {
-        panic!("CURVHOP_REQUIRE_ROOT=1 but {test} runs as uid {uid:?}, not root");
+        panic!("CURVHOP_REQUIRE_ROOT=1 but {test} cannot run: {reason}");
     }
     use std::io::Write as _;
     let _ = writeln!(
         std::io::stderr(),
-        "SKIPPED {test}: mounting a tmpfs needs root (uid {uid:?}); set CURVHOP_REQUIRE_ROOT=1 to fail instead"
+        "SKIPPED {test}: {reason}; set CURVHOP_REQUIRE_ROOT=1 to fail instead"
     );
     false
 }
@@ -252,18 +293,7 @@ fn an_unwritable_out_is_refused_before_the_first_step() {
     let place = dir.join("readonly");
     let mount = Tmpfs::mount(&place, "ro,size=1m");
     for out in [place.clone(), place.join("new")] {
-        let output = curvhop(&[
-            "search",
-            config.to_str().unwrap_or(""),
-            "--out",
-            out.to_str().unwrap_or(""),
-        ]);
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(1), "{stderr}");
-        assert!(
-            stderr.contains(&out.display().to_string()) && stderr.contains("Read-only file system"),
-            "{stderr}"
-        );
+        assert_refused(&config, &out, "Read-only file system");
     }
     drop(mount);
     let _ = std::fs::remove_dir_all(&dir);
@@ -278,18 +308,9 @@ fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
     if !can_mount("a_full_disk_stops_the_search_resumably_and_loses_no_minimum") {
         return;
     }
-    let dir = scratch("disk-full");
     let steps = 400;
-    let config = lj38_config(&dir, steps);
+    let (dir, config, whole) = uninterrupted("disk-full", steps);
     let c = config.to_str().unwrap_or("");
-    let whole = dir.join("whole");
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
     let place = dir.join("small");
     let mount = Tmpfs::mount(&place, "size=1m");
     let out = place.join("out");
@@ -326,15 +347,7 @@ fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
         stderr.trim()
     );
     mount.remount("size=64m");
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        out.to_str().unwrap_or(""),
-        "--resume",
-        "--quiet",
-    ]);
-    assert_same_outputs(&whole, &out);
+    resume_to_the_uninterrupted_outputs(&config, &out, &whole);
     drop(mount);
     let _ = std::fs::remove_dir_all(&dir);
 }

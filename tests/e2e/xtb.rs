@@ -362,6 +362,39 @@ fn glycine_search(directory: &Path, steps: u64, extra_search: &str) -> PathBuf {
     config
 }
 
+/// Run the search of `config` undisturbed into `DIRECTORY/OUT`; its step lines.
+fn undisturbed_steps(directory: &Path, config: &str, out: &str) -> Vec<serde_json::Value> {
+    let undisturbed = curvhop_in(directory, &["search", config, "--out", out, "--quiet"], &[]);
+    assert!(
+        undisturbed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&undisturbed.stderr)
+    );
+    step_lines(&directory.join(out))
+}
+
+/// Run the search of `config` into `DIRECTORY/b` with the worker test hook
+/// `hook` (variable, value) whose marker file is `marker`; its step lines.
+fn disturbed_steps(
+    directory: &Path,
+    config: &str,
+    hook: (&str, &str),
+    marker: &Path,
+) -> Vec<serde_json::Value> {
+    let disturbed = curvhop_in(
+        directory,
+        &["search", config, "--out", "b", "--quiet"],
+        &[hook],
+    );
+    assert!(
+        disturbed.status.success(),
+        "the search finishes: {}",
+        String::from_utf8_lossy(&disturbed.stderr)
+    );
+    assert!(marker.exists(), "the hook fired");
+    step_lines(&directory.join("b"))
+}
+
 /// The lines of `DIR/steps.jsonl` without their timing field.
 fn step_lines(directory: &Path) -> Vec<serde_json::Value> {
     let path = directory.join("steps.jsonl");
@@ -378,6 +411,20 @@ fn step_lines(directory: &Path) -> Vec<serde_json::Value> {
             value
         })
         .collect()
+}
+
+/// The summaries of the runs in `DIRECTORY/a` and `DIRECTORY/b`, checked
+/// to differ by one failed step (b's).
+fn one_failed_step_more(directory: &Path) -> (serde_json::Value, serde_json::Value) {
+    let (a, b) = (
+        summary_of(&directory.join("a")),
+        summary_of(&directory.join("b")),
+    );
+    assert_eq!(
+        b["failed_steps"].as_u64(),
+        a["failed_steps"].as_u64().map(|f| f + 1)
+    );
+    (a, b)
 }
 
 fn summary_of(directory: &Path) -> serde_json::Value {
@@ -399,17 +446,7 @@ fn a_worker_killed_by_sigsegv_fails_one_step_and_the_search_goes_on() {
     let directory = scratch();
     let config = glycine_search(&directory, 12, "");
     let config = config.to_str().unwrap_or_default();
-    let undisturbed = curvhop_in(
-        &directory,
-        &["search", config, "--out", "a", "--quiet"],
-        &[],
-    );
-    assert!(
-        undisturbed.status.success(),
-        "{}",
-        String::from_utf8_lossy(&undisturbed.stderr)
-    );
-    let reference = step_lines(&directory.join("a"));
+    let reference = undisturbed_steps(&directory, config, "a");
     // The victim: a rejected step (the walker stays where it was) that
     // relaxed with at least 4 evaluations; the crash comes at its middle.
     let evaluations = |line: &serde_json::Value| line["energy_evaluations"].as_u64().unwrap_or(0);
@@ -423,18 +460,12 @@ fn a_worker_killed_by_sigsegv_fails_one_step_and_the_search_goes_on() {
     let at = before + evaluations(&reference[victim]) / 2;
     let marker = directory.join("crashed");
     let hook = format!("{at}:{}", marker.display());
-    let disturbed = curvhop_in(
+    let lines = disturbed_steps(
         &directory,
-        &["search", config, "--out", "b", "--quiet"],
-        &[("CURVHOP_WORKER_SEGV_AT", &hook)],
+        config,
+        ("CURVHOP_WORKER_SEGV_AT", &hook),
+        &marker,
     );
-    assert!(
-        disturbed.status.success(),
-        "the search finishes: {}",
-        String::from_utf8_lossy(&disturbed.stderr)
-    );
-    assert!(marker.exists(), "the hook fired");
-    let lines = step_lines(&directory.join("b"));
     assert_eq!(lines.len(), reference.len());
     let error = lines[victim]["error"].as_str().unwrap_or_default();
     assert!(
@@ -463,14 +494,7 @@ fn a_worker_killed_by_sigsegv_fails_one_step_and_the_search_goes_on() {
             );
         }
     }
-    let (a, b) = (
-        summary_of(&directory.join("a")),
-        summary_of(&directory.join("b")),
-    );
-    assert_eq!(
-        b["failed_steps"].as_u64(),
-        a["failed_steps"].as_u64().map(|f| f + 1)
-    );
+    let (a, b) = one_failed_step_more(&directory);
     for key in ["steps", "accepted", "lowest_energy", "lowest_minimum"] {
         assert_eq!(a[key], b[key], "{key}");
     }
@@ -635,17 +659,7 @@ fn a_hanging_worker_costs_one_step_at_the_timeout() {
         panic!("{}: {error}", config.display());
     }
     let config = config.to_str().unwrap_or_default();
-    let undisturbed = curvhop_in(
-        &directory,
-        &["search", config, "--out", "a", "--quiet"],
-        &[],
-    );
-    assert!(
-        undisturbed.status.success(),
-        "{}",
-        String::from_utf8_lossy(&undisturbed.stderr)
-    );
-    let reference = step_lines(&directory.join("a"));
+    let reference = undisturbed_steps(&directory, config, "a");
     let evaluations = |line: &serde_json::Value| line["energy_evaluations"].as_u64().unwrap_or(0);
     // The victim: the first step after the start with a few evaluations.
     let victim = (1..reference.len())
@@ -654,18 +668,12 @@ fn a_hanging_worker_costs_one_step_at_the_timeout() {
     let before: u64 = reference[..victim].iter().map(evaluations).sum();
     let marker = directory.join("hung");
     let hook = format!("{}:{}", before + 2, marker.display());
-    let disturbed = curvhop_in(
+    let lines = disturbed_steps(
         &directory,
-        &["search", config, "--out", "b", "--quiet"],
-        &[("CURVHOP_WORKER_HANG_AT", &hook)],
+        config,
+        ("CURVHOP_WORKER_HANG_AT", &hook),
+        &marker,
     );
-    assert!(
-        disturbed.status.success(),
-        "the search finishes: {}",
-        String::from_utf8_lossy(&disturbed.stderr)
-    );
-    assert!(marker.exists(), "the hook fired");
-    let lines = step_lines(&directory.join("b"));
     assert_eq!(lines.len(), reference.len());
     let failed: Vec<usize> = (0..lines.len())
         .filter(|&k| !lines[k]["error"].is_null() && reference[k]["error"].is_null())
@@ -676,14 +684,7 @@ fn a_hanging_worker_costs_one_step_at_the_timeout() {
         error.contains("timeout of 2 s") && error.contains("killed by curvhop"),
         "step {victim}: {error}"
     );
-    let (a, b) = (
-        summary_of(&directory.join("a")),
-        summary_of(&directory.join("b")),
-    );
-    assert_eq!(
-        b["failed_steps"].as_u64(),
-        a["failed_steps"].as_u64().map(|f| f + 1)
-    );
+    let (a, b) = one_failed_step_more(&directory);
     assert_eq!(a["steps"], b["steps"]);
     let _ = std::fs::remove_dir_all(&directory);
 }
@@ -719,17 +720,7 @@ fn xtb_scf_failures_cost_their_steps_and_too_many_in_a_row_stop_the_search() {
     let directory = scratch();
     let whole = methane_scf_search(&directory, "whole", "max_engine_failures = 0");
     let whole = whole.to_str().unwrap_or_default();
-    let output = curvhop_in(
-        &directory,
-        &["search", whole, "--out", "whole", "--quiet"],
-        &[],
-    );
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let lines = step_lines(&directory.join("whole"));
+    let lines = undisturbed_steps(&directory, whole, "whole");
     let scf_failed = |line: &serde_json::Value| {
         line["error"]
             .as_str()

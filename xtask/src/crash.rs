@@ -12,8 +12,10 @@
 //! every [`CHECKPOINT_STEPS`] steps (never by time) and the store grows to
 //! hundreds of minima, so a good part of the wall time is spent writing
 //! `minima.extxyz`, `summary.json` and `checkpoint.json`, and kills land
-//! in those writes: a kill that leaves a write's temporary file behind
-//! (`.NAME.PID.N.tmp`) is counted as one during a write.
+//! in those writes. A kill that leaves steps logged beyond the checkpoint
+//! came inside a commit (between its append of the log and its rename of
+//! the checkpoint); one that leaves a write's temporary file behind
+//! (`.NAME.PID.N.tmp`) came during the write of a file.
 //!
 //! After every kill the directory is checked: the checkpoint and the minima
 //! file read, and the steps log's first `steps_done + 1` lines are the
@@ -346,9 +348,12 @@ pub fn run(args: &[String]) -> Result<()> {
         differ.push("steps.jsonl (timing fields aside)".into());
     }
     let during_write = kills.iter().filter(|k| k.during_write).count();
+    // Log lines beyond the checkpoint exist only between a commit's append
+    // of the log and its rename of the checkpoint.
+    let in_commit = kills.iter().filter(|k| k.lines_beyond > 0).count();
     let before_first = kills.iter().filter(|k| k.steps_done == 0).count();
     println!(
-        "{} kills ({during_write} during a write, {before_first} before the first checkpoint), {} resumes, {finished_early} instants after the chain's end; chain {:.2} s",
+        "{} kills ({in_commit} inside a commit, {during_write} during a file's write, {before_first} before the first checkpoint), {} resumes, {finished_early} instants after the chain's end; chain {:.2} s",
         kills.len(),
         kills.len(),
         chain_start.elapsed().as_secs_f64()

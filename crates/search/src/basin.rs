@@ -1070,11 +1070,7 @@ impl<'p> Search<'p> {
             if limit > 0 && deaths >= limit {
                 // Outputs and checkpoint first, so that --resume continues from here.
                 Self::notify(observers, |o| o.finished(self))?;
-                let last = records
-                    .iter()
-                    .rev()
-                    .find_map(|r| r.error.clone())
-                    .unwrap_or_default();
+                let last = crate::faults::last_error(&records);
                 return Err(SearchError::WorkerDeaths {
                     count: deaths,
                     limit,
@@ -1084,11 +1080,7 @@ impl<'p> Search<'p> {
             let (failures, limit) = self.engine_failures;
             if limit > 0 && failures >= limit {
                 Self::notify(observers, |o| o.finished(self))?;
-                let last = records
-                    .iter()
-                    .rev()
-                    .find_map(|r| r.error.clone())
-                    .unwrap_or_default();
+                let last = crate::faults::last_error(&records);
                 return Err(SearchError::EngineFailures {
                     count: failures,
                     limit,

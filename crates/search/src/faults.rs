@@ -8,7 +8,7 @@
 //!   (`steps.jsonl`), counted in `failed_steps`, and nothing of it enters
 //!   the store or the checkpoint.
 //! - A panic in a walker's step (in the model or in the search's own code)
-//!   is caught at the step boundary ([`catch_panic`]) and recorded the same
+//!   is caught at the step boundary (`catch_panic`) and recorded the same
 //!   way, as `panic: MESSAGE`.
 //! - [`DEFAULT_MAX_ENGINE_FAILURES`] (`[search] max_engine_failures`)
 //!   consecutive steps whose model failed or that panicked stop the search
@@ -20,6 +20,8 @@
 
 use std::any::Any;
 use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use crate::basin::StepRecord;
 
 /// Consecutive steps whose model failed after which a search stops, unless set otherwise.
 pub const DEFAULT_MAX_ENGINE_FAILURES: u32 = 20;
@@ -38,6 +40,15 @@ fn panic_message(payload: &(dyn Any + Send)) -> String {
         .map(|text| (*text).to_string())
         .or_else(|| payload.downcast_ref::<String>().cloned())
         .unwrap_or_else(|| "a panic without a message".into())
+}
+
+/// The last error among a round's records: what a search that stops names.
+pub(crate) fn last_error(records: &[StepRecord]) -> String {
+    records
+        .iter()
+        .rev()
+        .find_map(|r| r.error.clone())
+        .unwrap_or_default()
 }
 
 #[cfg(test)]

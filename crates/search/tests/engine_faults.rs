@@ -16,12 +16,10 @@ use curvhop_search::moves::{CartesianMove, TrialMove};
 use curvhop_search::{
     Acceptance, BasinSettings, Checkpoint, Observer, ObserverError, Search, SearchError, StepRecord,
 };
-use minima::classify::Molecules;
-use minima::store::DuplicateOptions;
 use potentials::{LennardJones, Potential, PotentialError};
 
 mod common;
-use common::cluster;
+use common::cluster_search;
 
 /// What the wrapper does at its chosen evaluation.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -154,28 +152,7 @@ fn run(
     walkers: usize,
     limit: u32,
 ) -> Run {
-    let start = cluster();
-    let molecules = Molecules::detect(&start, 0.5).expect("molecules");
-    let relax = curvhop_search::config::relax_defaults();
-    let mut search = match checkpoint {
-        None => Search::new(
-            potential,
-            start,
-            relax,
-            molecules,
-            DuplicateOptions::default(),
-            settings(steps, walkers),
-            serde_json::Value::Null,
-        ),
-        Some(checkpoint) => Search::resume(
-            potential,
-            checkpoint,
-            relax,
-            molecules,
-            settings(steps, walkers),
-        ),
-    }
-    .expect("search");
+    let mut search = cluster_search(potential, checkpoint, settings(steps, walkers));
     search.set_max_engine_failures(limit);
     let mut movers: Vec<Box<dyn TrialMove>> = (0..walkers)
         .map(|_| Box::new(CartesianMove::new(0.3).expect("move")) as Box<dyn TrialMove>)
@@ -259,6 +236,7 @@ fn each_fault_costs_only_its_step_and_is_recorded_with_its_reason() {
         assert_eq!(records.len(), reference.len(), "{fault:?}: every step made");
         let error = records[victim].error.as_deref().unwrap_or_default();
         assert!(error.contains(reason), "{fault:?}: step {victim}: {error}");
+        eprintln!("{fault:?} at step {victim}: {error}");
         assert_eq!(records[victim].minimum, None, "{fault:?}");
         assert!(!records[victim].accepted, "{fault:?}");
         for (k, (record, expected)) in records.iter().zip(reference).enumerate() {

@@ -10,12 +10,10 @@ use curvhop_search::moves::{CartesianMove, TrialMove};
 use curvhop_search::{
     Acceptance, BasinSettings, Checkpoint, NoOutput, Observer, Search, SearchError,
 };
-use minima::classify::Molecules;
-use minima::store::DuplicateOptions;
 use potentials::{LennardJones, Potential, PotentialError};
 
 mod common;
-use common::cluster;
+use common::cluster_search;
 
 /// Lennard-Jones whose engine is gone from relaxation `gone` on (0 is the start's).
 struct Vanishing {
@@ -85,20 +83,7 @@ fn energies(checkpoint: &Checkpoint) -> Vec<f64> {
 
 #[test]
 fn no_client_stops_before_the_round_and_resume_continues_exactly() {
-    let start = cluster();
-    let molecules = || Molecules::detect(&start, 0.5).expect("molecules");
-    let new = |potential: &'static dyn Potential| {
-        Search::new(
-            potential,
-            start.clone(),
-            curvhop_search::config::relax_defaults(),
-            molecules(),
-            DuplicateOptions::default(),
-            settings(),
-            serde_json::Value::Null,
-        )
-        .expect("search")
-    };
+    let new = |potential: &'static dyn Potential| cluster_search(potential, None, settings());
     let lj: &'static LennardJones = Box::leak(Box::new(LennardJones::default()));
     let (result, straight) = finish(new(lj));
     assert!(result.is_ok(), "{result:?}");
@@ -124,14 +109,7 @@ fn no_client_stops_before_the_round_and_resume_continues_exactly() {
         "the round that met it is not counted"
     );
 
-    let resumed = Search::resume(
-        lj,
-        checkpoint,
-        curvhop_search::config::relax_defaults(),
-        molecules(),
-        settings(),
-    )
-    .expect("resume");
+    let resumed = cluster_search(lj, Some(checkpoint), settings());
     let (result, resumed) = finish(resumed);
     assert!(result.is_ok(), "{result:?}");
     assert_eq!(resumed.steps_done, 8);

@@ -10,12 +10,10 @@ use curvhop_search::moves::{CartesianMove, TrialMove};
 use curvhop_search::{
     Acceptance, BasinSettings, Checkpoint, Observer, ObserverError, Search, SearchError, StepRecord,
 };
-use minima::classify::Molecules;
-use minima::store::DuplicateOptions;
 use potentials::{LennardJones, Potential, PotentialError};
 
 mod common;
-use common::cluster;
+use common::cluster_search;
 
 /// Lennard-Jones whose worker "dies" at the first evaluation of the
 /// relaxations numbered in `deaths` (0 is the start's).
@@ -108,24 +106,7 @@ fn run_from(
     steps: u64,
     limit: u32,
 ) -> (Result<(), SearchError>, Seen, u64, Checkpoint) {
-    let start = cluster();
-    let molecules = Molecules::detect(&start, 0.5).expect("molecules");
-    let relax = curvhop_search::config::relax_defaults();
-    let mut search = match checkpoint {
-        None => Search::new(
-            potential,
-            start,
-            relax,
-            molecules,
-            DuplicateOptions::default(),
-            settings(steps),
-            serde_json::Value::Null,
-        ),
-        Some(checkpoint) => {
-            Search::resume(potential, checkpoint, relax, molecules, settings(steps))
-        }
-    }
-    .expect("search");
+    let mut search = cluster_search(potential, checkpoint, settings(steps));
     search.set_max_worker_deaths(limit);
     let mut movers: Vec<Box<dyn TrialMove>> =
         vec![Box::new(CartesianMove::new(0.3).expect("move"))];
