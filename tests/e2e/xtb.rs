@@ -684,6 +684,7 @@ fn a_hanging_worker_costs_one_step_at_the_timeout() {
         error.contains("timeout of 2 s") && error.contains("killed by curvhop"),
         "step {victim}: {error}"
     );
+    eprintln!("hung worker, step {victim}: {error}");
     let (a, b) = one_failed_step_more(&directory);
     assert_eq!(a["steps"], b["steps"]);
     let _ = std::fs::remove_dir_all(&directory);
@@ -756,6 +757,11 @@ fn xtb_scf_failures_cost_their_steps_and_too_many_in_a_row_stop_the_search() {
     );
     let summary = summary_of(&directory.join("parts"));
     assert_eq!(summary["steps"].as_u64(), Some(third as u64));
+    eprintln!(
+        "SCF failed in steps {failed:?} of {}; with max_engine_failures = 3: {}",
+        lines.len() - 1,
+        stderr.trim()
+    );
     // The limit may change on --resume: without one the run ends as the whole.
     let resumed = curvhop_in(
         &directory,
