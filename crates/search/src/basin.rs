@@ -403,34 +403,6 @@ struct Outcome {
     move_seconds: f64,
 }
 
-impl Outcome {
-    /// Nothing done yet: walker `walker`'s step with `rng`, by the move `move_kind`.
-    fn new(walker: usize, rng: Xoshiro256PlusPlus, move_kind: String) -> Self {
-        Outcome {
-            walker,
-            rng,
-            move_kind,
-            relaxed: None,
-            classification: None,
-            rejected_before_relax: false,
-            early_fragments: Vec::new(),
-            draws: 0,
-            shortened: None,
-            broken_bonds: 0,
-            new_contacts: 0,
-            relax_steps: 0,
-            evaluations: 0,
-            fallback: None,
-            error: None,
-            worker_died: false,
-            engine_failed: false,
-            stop: None,
-            seconds: 0.0,
-            move_seconds: 0.0,
-        }
-    }
-}
-
 /// The immutable parts every walker's thread reads.
 struct Shared<'a> {
     potential: &'a dyn Potential,
@@ -550,6 +522,34 @@ impl Shared<'_> {
         outcome.rng = rng;
         outcome.seconds = started.elapsed().as_secs_f64();
         outcome
+    }
+}
+
+impl Outcome {
+    /// Nothing done yet: walker `walker`'s step with `rng`, by the move `move_kind`.
+    fn new(walker: usize, rng: Xoshiro256PlusPlus, move_kind: String) -> Self {
+        Outcome {
+            walker,
+            rng,
+            move_kind,
+            relaxed: None,
+            classification: None,
+            rejected_before_relax: false,
+            early_fragments: Vec::new(),
+            draws: 0,
+            shortened: None,
+            broken_bonds: 0,
+            new_contacts: 0,
+            relax_steps: 0,
+            evaluations: 0,
+            fallback: None,
+            error: None,
+            worker_died: false,
+            engine_failed: false,
+            stop: None,
+            seconds: 0.0,
+            move_seconds: 0.0,
+        }
     }
 }
 
