@@ -362,6 +362,39 @@ fn glycine_search(directory: &Path, steps: u64, extra_search: &str) -> PathBuf {
     config
 }
 
+/// Run the search of `config` undisturbed into `DIRECTORY/OUT`; its step lines.
+fn undisturbed_steps(directory: &Path, config: &str, out: &str) -> Vec<serde_json::Value> {
+    let undisturbed = curvhop_in(directory, &["search", config, "--out", out, "--quiet"], &[]);
+    assert!(
+        undisturbed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&undisturbed.stderr)
+    );
+    step_lines(&directory.join(out))
+}
+
+/// Run the search of `config` into `DIRECTORY/b` with the worker test hook
+/// `hook` (variable, value) whose marker file is `marker`; its step lines.
+fn disturbed_steps(
+    directory: &Path,
+    config: &str,
+    hook: (&str, &str),
+    marker: &Path,
+) -> Vec<serde_json::Value> {
+    let disturbed = curvhop_in(
+        directory,
+        &["search", config, "--out", "b", "--quiet"],
+        &[hook],
+    );
+    assert!(
+        disturbed.status.success(),
+        "the search finishes: {}",
+        String::from_utf8_lossy(&disturbed.stderr)
+    );
+    assert!(marker.exists(), "the hook fired");
+    step_lines(&directory.join("b"))
+}
+
 /// The lines of `DIR/steps.jsonl` without their timing field.
 fn step_lines(directory: &Path) -> Vec<serde_json::Value> {
     let path = directory.join("steps.jsonl");
@@ -378,6 +411,20 @@ fn step_lines(directory: &Path) -> Vec<serde_json::Value> {
             value
         })
         .collect()
+}
+
+/// The summaries of the runs in `DIRECTORY/a` and `DIRECTORY/b`, checked
+/// to differ by one failed step (b's).
+fn one_failed_step_more(directory: &Path) -> (serde_json::Value, serde_json::Value) {
+    let (a, b) = (
+        summary_of(&directory.join("a")),
+        summary_of(&directory.join("b")),
+    );
+    assert_eq!(
+        b["failed_steps"].as_u64(),
+        a["failed_steps"].as_u64().map(|f| f + 1)
+    );
+    (a, b)
 }
 
 fn summary_of(directory: &Path) -> serde_json::Value {
@@ -399,17 +446,7 @@ fn a_worker_killed_by_sigsegv_fails_one_step_and_the_search_goes_on() {
     let directory = scratch();
     let config = glycine_search(&directory, 12, "");
     let config = config.to_str().unwrap_or_default();
-    let undisturbed = curvhop_in(
-        &directory,
-        &["search", config, "--out", "a", "--quiet"],
-        &[],
-    );
-    assert!(
-        undisturbed.status.success(),
-        "{}",
-        String::from_utf8_lossy(&undisturbed.stderr)
-    );
-    let reference = step_lines(&directory.join("a"));
+    let reference = undisturbed_steps(&directory, config, "a");
     // The victim: a rejected step (the walker stays where it was) that
     // relaxed with at least 4 evaluations; the crash comes at its middle.
     let evaluations = |line: &serde_json::Value| line["energy_evaluations"].as_u64().unwrap_or(0);
@@ -423,18 +460,12 @@ fn a_worker_killed_by_sigsegv_fails_one_step_and_the_search_goes_on() {
     let at = before + evaluations(&reference[victim]) / 2;
     let marker = directory.join("crashed");
     let hook = format!("{at}:{}", marker.display());
-    let disturbed = curvhop_in(
+    let lines = disturbed_steps(
         &directory,
-        &["search", config, "--out", "b", "--quiet"],
-        &[("CURVHOP_WORKER_SEGV_AT", &hook)],
+        config,
+        ("CURVHOP_WORKER_SEGV_AT", &hook),
+        &marker,
     );
-    assert!(
-        disturbed.status.success(),
-        "the search finishes: {}",
-        String::from_utf8_lossy(&disturbed.stderr)
-    );
-    assert!(marker.exists(), "the hook fired");
-    let lines = step_lines(&directory.join("b"));
     assert_eq!(lines.len(), reference.len());
     let error = lines[victim]["error"].as_str().unwrap_or_default();
     assert!(
@@ -463,14 +494,7 @@ fn a_worker_killed_by_sigsegv_fails_one_step_and_the_search_goes_on() {
             );
         }
     }
-    let (a, b) = (
-        summary_of(&directory.join("a")),
-        summary_of(&directory.join("b")),
-    );
-    assert_eq!(
-        b["failed_steps"].as_u64(),
-        a["failed_steps"].as_u64().map(|f| f + 1)
-    );
+    let (a, b) = one_failed_step_more(&directory);
     for key in ["steps", "accepted", "lowest_energy", "lowest_minimum"] {
         assert_eq!(a[key], b[key], "{key}");
     }
@@ -612,5 +636,143 @@ fn two_walkers_with_workers_give_the_in_process_steps() {
     let isolated = step_lines(&directory.join("isolated"));
     assert_eq!(isolated.len(), 7);
     assert_eq!(isolated, step_lines(&directory.join("in_process")));
+    let _ = std::fs::remove_dir_all(&directory);
+}
+
+/// Issue 14: a worker that hangs (the test hook `CURVHOP_WORKER_HANG_AT`)
+/// is killed at `[potential] timeout`; that step alone fails, with the
+/// timeout named, and the search finishes as the undisturbed one, one
+/// failed step more.
+#[test]
+fn a_hanging_worker_costs_one_step_at_the_timeout() {
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let config = glycine_search(&directory, 8, "");
+    let text = std::fs::read_to_string(&config).unwrap_or_default();
+    let text = text.replace(
+        "method = \"gfnff\"\n",
+        "method = \"gfnff\"\ntimeout = 2.0\n",
+    );
+    if let Err(error) = std::fs::write(&config, text) {
+        panic!("{}: {error}", config.display());
+    }
+    let config = config.to_str().unwrap_or_default();
+    let reference = undisturbed_steps(&directory, config, "a");
+    let evaluations = |line: &serde_json::Value| line["energy_evaluations"].as_u64().unwrap_or(0);
+    // The victim: the first step after the start with a few evaluations.
+    let victim = (1..reference.len())
+        .find(|&k| reference[k]["error"].is_null() && evaluations(&reference[k]) >= 4)
+        .unwrap_or_else(|| panic!("no step to hang in: {reference:?}"));
+    let before: u64 = reference[..victim].iter().map(evaluations).sum();
+    let marker = directory.join("hung");
+    let hook = format!("{}:{}", before + 2, marker.display());
+    let lines = disturbed_steps(
+        &directory,
+        config,
+        ("CURVHOP_WORKER_HANG_AT", &hook),
+        &marker,
+    );
+    assert_eq!(lines.len(), reference.len());
+    let failed: Vec<usize> = (0..lines.len())
+        .filter(|&k| !lines[k]["error"].is_null() && reference[k]["error"].is_null())
+        .collect();
+    assert_eq!(failed, vec![victim], "only the hung step fails");
+    let error = lines[victim]["error"].as_str().unwrap_or_default();
+    assert!(
+        error.contains("timeout of 2 s") && error.contains("killed by curvhop"),
+        "step {victim}: {error}"
+    );
+    eprintln!("hung worker, step {victim}: {error}");
+    let (a, b) = one_failed_step_more(&directory);
+    assert_eq!(a["steps"], b["steps"]);
+    let _ = std::fs::remove_dir_all(&directory);
+}
+
+/// A GFN2 search of methane with Cartesian moves of 0.5 Å and an SCF
+/// limit of 8 iterations: the start converges, stretched trials do not.
+fn methane_scf_search(directory: &Path, name: &str, extra_search: &str) -> PathBuf {
+    let structure = data("methane.extxyz");
+    if let Err(error) = std::fs::copy(&structure, directory.join("methane.extxyz")) {
+        panic!("{}: {error}", structure.display());
+    }
+    let config = directory.join(format!("{name}.toml"));
+    let text = format!(
+        "structure = \"methane.extxyz\"\nseed = 1\n[potential]\nkind = \"xtb\"\nmethod = \"gfn2\"\n\
+         max_iterations = 8\n[search]\nsteps = 10\ntemperature = 300.0\ncheckpoint_seconds = 0.05\n\
+         {extra_search}\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.5\n"
+    );
+    if let Err(error) = std::fs::write(&config, text) {
+        panic!("{}: {error}", config.display());
+    }
+    config
+}
+
+/// Issue 14: xtb's real SCF non-convergence fails the steps it happens in
+/// and the search goes on; with `max_engine_failures = 3` three in a row
+/// stop it, resumably, naming the SCF error, and the resumed run ends as
+/// the run without a limit.
+#[test]
+fn xtb_scf_failures_cost_their_steps_and_too_many_in_a_row_stop_the_search() {
+    if !xtb_available() {
+        return;
+    }
+    let directory = scratch();
+    let whole = methane_scf_search(&directory, "whole", "max_engine_failures = 0");
+    let whole = whole.to_str().unwrap_or_default();
+    let lines = undisturbed_steps(&directory, whole, "whole");
+    let scf_failed = |line: &serde_json::Value| {
+        line["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("did not converge") && e.contains("max_iterations = 8"))
+    };
+    let failed: Vec<usize> = (1..lines.len())
+        .filter(|&k| scf_failed(&lines[k]))
+        .collect();
+    assert!(!failed.is_empty(), "no SCF failed; nothing was tested");
+    assert_eq!(
+        summary_of(&directory.join("whole"))["failed_steps"].as_u64(),
+        Some(failed.len() as u64)
+    );
+    // The step at which the third failure in a row comes.
+    let third = (3..lines.len())
+        .find(|&k| (k - 2..=k).all(|j| scf_failed(&lines[j])))
+        .unwrap_or_else(|| panic!("no three SCF failures in a row: {failed:?}"));
+    let limited = methane_scf_search(&directory, "limited", "max_engine_failures = 3");
+    let limited = limited.to_str().unwrap_or_default();
+    let stopped = curvhop_in(
+        &directory,
+        &["search", limited, "--out", "parts", "--quiet"],
+        &[],
+    );
+    let stderr = String::from_utf8_lossy(&stopped.stderr);
+    assert_eq!(stopped.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("3 consecutive steps")
+            && stderr.contains("max_engine_failures = 3")
+            && stderr.contains("did not converge")
+            && stderr.contains("--resume"),
+        "{stderr}"
+    );
+    let summary = summary_of(&directory.join("parts"));
+    assert_eq!(summary["steps"].as_u64(), Some(third as u64));
+    eprintln!(
+        "SCF failed in steps {failed:?} of {}; with max_engine_failures = 3: {}",
+        lines.len() - 1,
+        stderr.trim()
+    );
+    // The limit may change on --resume: without one the run ends as the whole.
+    let resumed = curvhop_in(
+        &directory,
+        &["search", whole, "--out", "parts", "--resume", "--quiet"],
+        &[],
+    );
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    crate::search::assert_same_outputs(&directory.join("whole"), &directory.join("parts"));
     let _ = std::fs::remove_dir_all(&directory);
 }
