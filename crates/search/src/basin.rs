@@ -7,20 +7,26 @@
 //! minimum (classic basin hopping); an accepted minimum becomes the walker's
 //! next starting point.
 //!
-//! **Determinism.** Step k of walker w draws only from `step_rng(seed, w, k)`.
-//! Walkers advance in lock-step rounds: in each round every walker makes its
-//! trial and relaxation on its own thread, then the results are merged into
-//! the one minima store *in walker order* on the calling thread. Thread
-//! timing therefore never changes a result, and the state after any round
-//! (the checkpoint) is all a resumed run needs to continue exactly.
+//! **Determinism.** Step k of walker w draws only from `step_rng(seed, w, k)`,
+//! and a walker's next step depends only on its own chain (its current and
+//! lowest minimum: the trial, the relaxation and the Metropolis decision),
+//! never on the store, which only assigns ids and counts visits. So with
+//! several walkers each runs its chain on its own thread, up to
+//! [`RUN_AHEAD`] steps ahead of the merge, and hands its finished steps
+//! through a bounded channel to the calling thread, which merges them into
+//! the one minima store in the fixed global order (global step g is walker
+//! (g − 1) mod K's), round by round. Thread timing therefore never changes a
+//! result, and the merged state after any round (the checkpoint) is all a
+//! resumed run needs to continue exactly: the steps a walker had computed
+//! beyond it are computed again, identically.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, sync_channel};
 use std::time::Instant;
 
 use atoms::Structure;
 use potentials::Potential;
 use rand::RngExt;
-use rand::rngs::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use crate::moves::TrialMove;
@@ -358,7 +364,8 @@ pub struct Checkpoint {
 /// What the parallel part of a step hands to the merge.
 struct Outcome {
     walker: usize,
-    rng: Xoshiro256PlusPlus,
+    /// The walker's decision on the relaxed minimum, made on its own chain.
+    decision: Decision,
     move_kind: String,
     relaxed: Option<(Structure, f64, bool)>,
     classification: Option<Classification>,
@@ -396,7 +403,7 @@ impl Shared<'_> {
         let mut rng = step_rng(self.settings.seed, walker.index, walker.steps + 1);
         let mut outcome = Outcome {
             walker: walker.index,
-            rng: rng.clone(),
+            decision: Decision::default(),
             move_kind: mover.name().to_string(),
             relaxed: None,
             classification: None,
@@ -500,9 +507,107 @@ impl Shared<'_> {
                 }
             }
         }
-        outcome.rng = rng;
+        // The Metropolis draw is always made, so the stream does not depend on the branch.
+        let draw: f64 = rng.random();
+        if let (Some((_, energy, true)), Some(classification), None) =
+            (&outcome.relaxed, &outcome.classification, &outcome.error)
+        {
+            outcome.decision = Decision::new(self.settings, walker, *energy, classification, draw);
+        }
         outcome.seconds = started.elapsed().as_secs_f64();
         outcome
+    }
+
+    /// Walker `walker`'s steps `walker.steps + 1 ..= walker.steps + count`
+    /// on its own chain, each handed to `merge` (in order) as it is done.
+    /// Stops early when `halt` is set or the merge has hung up.
+    fn run_ahead(
+        &self,
+        mut walker: WalkerState,
+        mover: &mut dyn TrialMove,
+        count: u64,
+        merge: std::sync::mpsc::SyncSender<Outcome>,
+        halt: &AtomicBool,
+    ) {
+        for _ in 0..count {
+            if halt.load(Ordering::Relaxed) {
+                return;
+            }
+            let outcome = self.trial(&walker, mover);
+            // The ids are the store's, known to the merge only: this copy of
+            // the chain needs the structure and energies to go on.
+            let energy = outcome.relaxed.as_ref().map_or(f64::NAN, |(_, e, _)| *e);
+            walker.follow(outcome.decision, energy, usize::MAX, || {
+                outcome.relaxed.as_ref().map(|(s, _, _)| s.clone())
+            });
+            if merge.send(outcome).is_err() {
+                return;
+            }
+        }
+    }
+}
+
+/// Most steps a walker computes ahead of the merge (the capacity of its
+/// channel): enough to even out steps of unequal length, few enough that a
+/// stop or a crash throws little work away.
+pub const RUN_AHEAD: usize = 64;
+
+/// A walker's decision on its step's relaxed minimum: a function of its own
+/// chain (current and lowest energy) and the step's Metropolis draw alone.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Decision {
+    /// The walker moves to the minimum.
+    accepted: bool,
+    /// The minimum is the walker's new lowest.
+    lowest: bool,
+}
+
+impl Decision {
+    fn new(
+        settings: &BasinSettings,
+        walker: &WalkerState,
+        energy: f64,
+        classification: &Classification,
+        draw: f64,
+    ) -> Self {
+        let acceptable = classification.intact || settings.accept_dissociated;
+        let reference = match settings.acceptance {
+            Acceptance::Lowest => walker.lowest_energy,
+            Acceptance::Current => walker.current_energy,
+        };
+        let metropolis = energy <= reference || draw < (-(energy - reference) / settings.kt).exp();
+        Self {
+            accepted: acceptable && metropolis,
+            lowest: acceptable && energy < walker.lowest_energy,
+        }
+    }
+}
+
+impl WalkerState {
+    /// Advance the chain by one step as `decision` says about its minimum
+    /// of `energy`: `id` is the minimum's id in the store, `structure` gives
+    /// its structure (called only when the walker moves there). The one rule for the
+    /// merged state and for a walker's own copy running ahead of it.
+    fn follow(
+        &mut self,
+        decision: Decision,
+        energy: f64,
+        id: usize,
+        structure: impl FnOnce() -> Option<Structure>,
+    ) {
+        self.steps += 1;
+        if decision.accepted {
+            if let Some(structure) = structure() {
+                self.current = structure;
+            }
+            self.current_energy = energy;
+            self.current_id = id;
+            self.accepted += 1;
+        }
+        if decision.lowest {
+            self.lowest_energy = energy;
+            self.lowest_id = id;
+        }
     }
 }
 
@@ -808,14 +913,12 @@ impl<'p> Search<'p> {
 
     /// Merge one walker's outcome into the store, decide, and update the totals.
     fn conclude(&mut self, mut outcome: Outcome, step: u64) -> Result<StepRecord, SearchError> {
-        let settings = &self.settings;
         let store = self
             .store
             .as_mut()
             .ok_or_else(|| SearchError::Settings("search not started".into()))?;
         let walker = &mut self.walkers[outcome.walker];
         let totals = &mut self.totals;
-        walker.steps += 1;
         totals.steps += 1;
         let mut record = StepRecord {
             step,
@@ -864,18 +967,16 @@ impl<'p> Search<'p> {
         } else if outcome.new_contacts > 0 {
             totals.new_contacts += 1;
         }
-        // The Metropolis draw is always made, so the stream does not depend on the branch.
-        let draw: f64 = outcome.rng.random();
+        let mut id = usize::MAX;
         match (
-            outcome.relaxed.take(),
+            outcome.relaxed.as_ref(),
             &outcome.classification,
             &outcome.error,
         ) {
             (Some((structure, energy, true)), Some(classification), None) => {
-                // The relaxed structure is moved into the walker on acceptance, not cloned.
-                let energy = &energy;
                 let visit =
-                    store.record(&structure, *energy, classification, step, outcome.walker)?;
+                    store.record(structure, *energy, classification, step, outcome.walker)?;
+                id = visit.id;
                 record.trial_energy = Some(*energy);
                 record.intact = Some(classification.intact);
                 record.dissociated = !classification.intact;
@@ -888,35 +989,22 @@ impl<'p> Search<'p> {
                 if visit.id == 0 {
                     totals.revisits_of_start += 1;
                 }
-                let acceptable = classification.intact || settings.accept_dissociated;
-                let reference = match settings.acceptance {
-                    Acceptance::Lowest => walker.lowest_energy,
-                    Acceptance::Current => walker.current_energy,
-                };
-                let metropolis =
-                    *energy <= reference || draw < (-(energy - reference) / settings.kt).exp();
-                if acceptable && metropolis {
-                    record.accepted = true;
-                    walker.current = structure;
-                    walker.current_energy = *energy;
-                    walker.current_id = visit.id;
-                    walker.accepted += 1;
-                    totals.accepted += 1;
-                }
-                if acceptable && *energy < walker.lowest_energy {
-                    walker.lowest_energy = *energy;
-                    walker.lowest_id = visit.id;
-                }
+                record.accepted = outcome.decision.accepted;
+                totals.accepted += u64::from(outcome.decision.accepted);
             }
             (relaxed, _, _) => {
                 if outcome.error.is_some() {
                     totals.failed += 1;
                 }
                 if let Some((_, energy, _)) = relaxed {
-                    record.trial_energy = Some(energy);
+                    record.trial_energy = Some(*energy);
                 }
             }
         }
+        // The relaxed structure is moved into the walker on acceptance, not cloned.
+        let energy = outcome.relaxed.as_ref().map_or(f64::NAN, |(_, e, _)| *e);
+        let relaxed = outcome.relaxed.take();
+        walker.follow(outcome.decision, energy, id, || relaxed.map(|(s, _, _)| s));
         Ok(record)
     }
 
@@ -946,41 +1034,108 @@ impl<'p> Search<'p> {
             Self::notify(observers, |o| o.step(&record, self))?;
             Self::notify(observers, |o| o.round(self))?;
         }
+        if self.settings.walkers == 1 {
+            // One walker: its steps on the calling thread, nothing to wait for.
+            let mover = movers[0].as_mut();
+            return self.merge(observers, stop, &mut |search, _| {
+                Ok(search.shared().trial(&search.walkers[0], mover))
+            });
+        }
+        // The walkers' threads read owned copies, so the merge may change the search.
+        let (relax, molecules, settings) = (
+            self.relax.clone(),
+            self.molecules.clone(),
+            self.settings.clone(),
+        );
+        let shared = Shared {
+            potential: self.potential,
+            relax: &relax,
+            molecules: &molecules,
+            settings: &settings,
+            polish_fmax: self.duplicates.polish_fmax,
+        };
+        let halt = AtomicBool::new(false);
+        let k = self.settings.walkers as u64;
+        // Steps j + 1 for j in [0, n) that walker w makes: j ≡ w (mod K).
+        let made = |n: u64, w: u64| n / k + u64::from(n % k > w);
+        std::thread::scope(|scope| {
+            let mut receivers: Vec<Receiver<Outcome>> = Vec::with_capacity(movers.len());
+            let mut handles = Vec::with_capacity(movers.len());
+            let mut spawned = Ok(());
+            for (walker, mover) in self.walkers.iter().zip(movers.iter_mut()) {
+                let w = walker.index as u64;
+                let count = made(self.settings.steps, w)
+                    - made(self.steps_done.min(self.settings.steps), w);
+                let (sender, receiver) = sync_channel(RUN_AHEAD);
+                let (walker, shared, halt) = (walker.clone(), &shared, &halt);
+                match std::thread::Builder::new()
+                    .name(format!("walker-{w}"))
+                    .spawn_scoped(scope, move || {
+                        shared.run_ahead(walker, mover.as_mut(), count, sender, halt)
+                    }) {
+                    Ok(handle) => {
+                        handles.push(handle);
+                        receivers.push(receiver);
+                    }
+                    Err(error) => {
+                        spawned = Err(SearchError::Settings(format!(
+                            "cannot start a walker's thread: {error}"
+                        )));
+                        break;
+                    }
+                }
+            }
+            let result = spawned.and_then(|()| {
+                self.merge(observers, stop, &mut |_, w| {
+                    receivers[w]
+                        .recv()
+                        .map_err(|_| SearchError::Settings("a walker's thread panicked".into()))
+                })
+            });
+            // Walkers still running ahead stop at their next step or send.
+            halt.store(true, Ordering::Relaxed);
+            drop(receivers);
+            let panicked = handles.into_iter().any(|h| h.join().is_err());
+            match result {
+                Ok(()) if panicked => {
+                    Err(SearchError::Settings("a walker's thread panicked".into()))
+                }
+                result => result,
+            }
+        })
+    }
+
+    /// The parts of the search a step reads.
+    fn shared(&self) -> Shared<'_> {
+        Shared {
+            potential: self.potential,
+            relax: &self.relax,
+            molecules: &self.molecules,
+            settings: &self.settings,
+            polish_fmax: self.duplicates.polish_fmax,
+        }
+    }
+
+    /// Merge the walkers' steps in global order, round by round, until all
+    /// steps are done or `stop` is set: `next(search, w)` gives walker w's
+    /// next finished step.
+    fn merge(
+        &mut self,
+        observers: &mut [&mut dyn Observer],
+        stop: &AtomicBool,
+        next: &mut dyn FnMut(&Self, usize) -> Result<Outcome, SearchError>,
+    ) -> Result<(), SearchError> {
         let k = self.settings.walkers as u64;
         while self.steps_done < self.settings.steps && !stop.load(Ordering::Relaxed) {
             // Global step g (1-based) belongs to walker (g − 1) mod K. A round
-            // runs the walkers of the steps up to the next multiple of K, so a
-            // run stopped mid-round resumes with the same walker order.
+            // merges the walkers of the steps up to the next multiple of K, so
+            // a run stopped mid-round resumes with the same walker order.
             let first = (self.steps_done % k) as usize;
             let active = (self.settings.steps - self.steps_done).min(k - first as u64) as usize;
-            let shared = Shared {
-                potential: self.potential,
-                relax: &self.relax,
-                molecules: &self.molecules,
-                settings: &self.settings,
-                polish_fmax: self.duplicates.polish_fmax,
-            };
-            let walkers = &self.walkers[first..first + active];
-            let movers = &mut movers[first..first + active];
-            let outcomes: Vec<Outcome> = if active == 1 {
-                vec![shared.trial(&walkers[0], movers[0].as_mut())]
-            } else {
-                std::thread::scope(|scope| {
-                    let handles: Vec<_> = walkers
-                        .iter()
-                        .zip(movers.iter_mut())
-                        .map(|(walker, mover)| {
-                            let shared = &shared;
-                            scope.spawn(move || shared.trial(walker, mover.as_mut()))
-                        })
-                        .collect();
-                    handles
-                        .into_iter()
-                        .map(|h| h.join())
-                        .collect::<Result<Vec<_>, _>>()
-                })
-                .map_err(|_| SearchError::Settings("a walker's thread panicked".into()))?
-            };
+            let mut outcomes = Vec::with_capacity(active);
+            for w in first..first + active {
+                outcomes.push(next(self, w)?);
+            }
             if let Some(reason) = outcomes.iter().find_map(|o| o.stop.clone()) {
                 // The state before this round is the checkpoint: a resumed
                 // run makes the round again, as an uninterrupted one would.

@@ -1,6 +1,6 @@
 //! Basin hopping on Lennard-Jones clusters: the global minimum of LJ13 from
-//! random starts, reproducibility by seed (also with several walkers), and
-//! exact continuation from a checkpoint.
+//! random starts, reproducibility by seed (also with several walkers, one
+//! of them slowed down), and exact continuation from a checkpoint.
 
 use std::sync::atomic::AtomicBool;
 
@@ -12,7 +12,7 @@ use curvhop_search::{
 };
 use minima::classify::Molecules;
 use minima::store::DuplicateOptions;
-use potentials::LennardJones;
+use potentials::{LennardJones, Potential, PotentialError};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 
@@ -70,7 +70,7 @@ fn movers(walkers: usize, step_width: f64) -> Vec<Box<dyn TrialMove>> {
 }
 
 fn new_search<'p>(
-    potential: &'p LennardJones,
+    potential: &'p dyn Potential,
     start: &Structure,
     settings: BasinSettings,
 ) -> Result<Search<'p>, SearchError> {
@@ -199,6 +199,82 @@ fn lj38_runs_are_reproducible_by_seed_with_one_and_several_walkers() -> Result<(
         assert_eq!(runs[0], runs[1], "same seed, {walkers} walkers");
         assert_ne!(runs[0].0, runs[2].0, "another seed must give another run");
     }
+    Ok(())
+}
+
+/// Lennard-Jones that sleeps before every relaxation begun on the thread
+/// named `slow` (a walker's: `walker-0`, `walker-1`, …), and records how many
+/// relaxations walker 0 had begun beyond walker 1 at most.
+struct SlowWalker {
+    model: LennardJones,
+    slow: &'static str,
+    begun: [std::sync::atomic::AtomicI64; 2],
+    lead: std::sync::atomic::AtomicI64,
+}
+
+impl SlowWalker {
+    fn new(slow: &'static str) -> Self {
+        Self {
+            model: LennardJones::default(),
+            slow,
+            begun: Default::default(),
+            lead: Default::default(),
+        }
+    }
+}
+
+impl Potential for SlowWalker {
+    fn name(&self) -> &str {
+        "slow-walker-lj"
+    }
+
+    fn begin_relaxation(&self, _start: &Structure) {
+        use std::sync::atomic::Ordering::SeqCst;
+        let thread = std::thread::current();
+        let name = thread.name().unwrap_or_default();
+        if name == self.slow {
+            std::thread::sleep(std::time::Duration::from_millis(4));
+        }
+        let walker = match name {
+            "walker-0" => 0,
+            "walker-1" => 1,
+            _ => return,
+        };
+        self.begun[walker].fetch_add(1, SeqCst);
+        let lead = self.begun[0].load(SeqCst) - self.begun[1].load(SeqCst);
+        self.lead.fetch_max(lead, SeqCst);
+    }
+
+    fn energy_forces(
+        &self,
+        structure: &Structure,
+        forces: &mut [[f64; 3]],
+    ) -> Result<f64, PotentialError> {
+        self.model.energy_forces(structure, forces)
+    }
+}
+
+#[test]
+fn two_walkers_give_the_same_search_when_one_of_them_is_slowed_down() -> Result<(), SearchError> {
+    let start = random_cluster(13, 2.6, 21);
+    let never = AtomicBool::new(false);
+    let mut runs = Vec::new();
+    for slow in ["none", "walker-0", "walker-1"] {
+        let potential = SlowWalker::new(slow);
+        let mut search = new_search(&potential, &start, settings(60, 2, 3, Acceptance::Current))?;
+        let mut recorder = Recorder::default();
+        search.run(&mut movers(2, 0.4), &mut [&mut recorder], &never)?;
+        assert_eq!(recorder.records.len(), 61);
+        let lead = potential.lead.load(std::sync::atomic::Ordering::SeqCst);
+        eprintln!("slowed {slow}: walker 0 began at most {lead} relaxations ahead of walker 1");
+        if slow == "walker-1" {
+            // Lock-step rounds would keep the lead at 1: walker 0 ran ahead.
+            assert!(lead > 1, "walker 0 never ran ahead of the slowed walker 1");
+        }
+        runs.push((outcome(&search), untimed(&recorder.records)));
+    }
+    assert_eq!(runs[0], runs[1], "walker 0 slowed down");
+    assert_eq!(runs[0], runs[2], "walker 1 slowed down");
     Ok(())
 }
 

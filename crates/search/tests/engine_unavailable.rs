@@ -17,11 +17,25 @@ use potentials::{LennardJones, Potential, PotentialError};
 mod common;
 use common::cluster;
 
-/// Lennard-Jones whose engine is gone from relaxation `gone` on (0 is the start's).
+/// Lennard-Jones whose engine is gone for each walker from its relaxation
+/// `gone` on (0 is its first step's): counted per walker's thread
+/// (`walker-0`, `walker-1`), as walkers run ahead of each other, so which
+/// steps meet the missing engine does not depend on thread timing.
 struct Vanishing {
     model: LennardJones,
     gone: usize,
-    relaxations: AtomicUsize,
+    relaxations: [AtomicUsize; 2],
+}
+
+impl Vanishing {
+    /// The counter of the calling walker's thread (none for the start's relaxation).
+    fn counter(&self) -> Option<&AtomicUsize> {
+        match std::thread::current().name() {
+            Some("walker-0") => Some(&self.relaxations[0]),
+            Some("walker-1") => Some(&self.relaxations[1]),
+            _ => None,
+        }
+    }
 }
 
 impl Potential for Vanishing {
@@ -30,7 +44,9 @@ impl Potential for Vanishing {
     }
 
     fn begin_relaxation(&self, _start: &Structure) {
-        self.relaxations.fetch_add(1, Ordering::SeqCst);
+        if let Some(counter) = self.counter() {
+            counter.fetch_add(1, Ordering::SeqCst);
+        }
     }
 
     fn energy_forces(
@@ -38,7 +54,10 @@ impl Potential for Vanishing {
         structure: &Structure,
         forces: &mut [[f64; 3]],
     ) -> Result<f64, PotentialError> {
-        if self.relaxations.load(Ordering::SeqCst) > self.gone {
+        if self
+            .counter()
+            .is_some_and(|c| c.load(Ordering::SeqCst) > self.gone)
+        {
             return Err(PotentialError::NoClient {
                 model: "ipi".into(),
                 address: "unix:/tmp/ipi_test".into(),
@@ -103,12 +122,12 @@ fn no_client_stops_before_the_round_and_resume_continues_exactly() {
     let (result, straight) = finish(new(lj));
     assert!(result.is_ok(), "{result:?}");
 
-    // Gone after 3 relaxations: the start and round 1 (steps 1, 2) are
-    // relaxed; round 2 (steps 3, 4) meets the missing engine.
+    // Gone from each walker's second relaxation: the start and round 1
+    // (steps 1, 2) are relaxed; round 2 (steps 3, 4) meets the missing engine.
     let vanishing: &'static Vanishing = Box::leak(Box::new(Vanishing {
         model: LennardJones::default(),
-        gone: 3,
-        relaxations: AtomicUsize::new(0),
+        gone: 1,
+        relaxations: Default::default(),
     }));
     let (result, checkpoint) = finish(new(vanishing));
     match &result {
