@@ -35,6 +35,8 @@ pub(super) struct Lbfgs {
     s: Vec<Vec<f64>>,
     y: Vec<Vec<f64>>,
     rho: Vec<f64>,
+    /// yᵀy of each pair (kept from [`Lbfgs::remember`] for the scale γ).
+    yy: Vec<f64>,
     /// Index of the oldest pair and number of stored pairs.
     oldest: usize,
     stored: usize,
@@ -54,6 +56,7 @@ impl Lbfgs {
             s: vec![vec![0.0; n]; memory],
             y: vec![vec![0.0; n]; memory],
             rho: vec![0.0; memory],
+            yy: vec![0.0; memory],
             oldest: 0,
             stored: 0,
             coefficients: vec![0.0; memory],
@@ -86,9 +89,8 @@ impl Lbfgs {
         }
         let gamma = if self.stored > 0 {
             let newest = (self.oldest + self.stored - 1) % self.memory;
-            let y = &self.y[newest];
-            // sᵀy / yᵀy = 1 / (ρ yᵀy).
-            1.0 / (self.rho[newest] * dot(y, y))
+            // sᵀy / yᵀy = 1 / (ρ yᵀy), yᵀy kept from when the pair was stored.
+            1.0 / (self.rho[newest] * self.yy[newest])
         } else {
             self.initial_inverse_curvature
         };
@@ -121,9 +123,11 @@ impl Lbfgs {
             y[i] = self.trial.gradient[i] - point.gradient[i];
         }
         let curvature = dot(s, y);
-        let scale = dot(s, s).sqrt() * dot(y, y).sqrt();
+        let yy = dot(y, y);
+        let scale = dot(s, s).sqrt() * yy.sqrt();
         if curvature > 1e-12 * scale && curvature.is_finite() {
             self.rho[slot] = 1.0 / curvature;
+            self.yy[slot] = yy;
             self.stored += 1;
         } else {
             self.forget();
