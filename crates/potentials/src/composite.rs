@@ -386,55 +386,57 @@ impl Composite {
             let all_fixed = part.atoms.iter().all(|&a| structure.fixed[a]);
             let positions: Vec<[f64; 3]> =
                 part.atoms.iter().map(|&a| structure.positions[a]).collect();
-            let mut guard = match cache.lock() {
+            // The cache is locked only to look and to store, never while a
+            // part is computed: walkers on other threads compute in parallel.
+            // Only a part with every atom fixed is cached (the slab).
+            let lock = || match cache.lock() {
                 Ok(guard) => guard,
                 Err(poisoned) => poisoned.into_inner(),
             };
-            let hit = all_fixed
-                && guard.as_ref().is_some_and(|c| {
+            if all_fixed {
+                let guard = lock();
+                if let Some(cached) = guard.as_ref().filter(|c| {
                     c.positions == positions && c.cell == structure.cell && c.pbc == structure.pbc
-                });
-            if !hit {
-                let mut sub = sub_structure(structure, &part.atoms);
-                if !part.periodic {
-                    sub.cell = None;
-                    sub.pbc = [false; 3];
+                }) {
+                    scatter(cached, &part.atoms, forces);
+                    energies.push(cached.energy);
+                    continue;
                 }
-                let mut part_forces = vec![[0.0; 3]; sub.len()];
-                let energy = part
-                    .model
-                    .energy_forces(&sub, &mut part_forces)
-                    .map_err(|error| match error {
-                        // Kept as it is, so that the search sees a worker's death.
-                        PotentialError::WorkerDied { model, pid, status } => {
-                            PotentialError::WorkerDied {
-                                model: format!("composite part {}: {model}", part.label),
-                                pid,
-                                status,
-                            }
+            }
+            let mut sub = sub_structure(structure, &part.atoms);
+            if !part.periodic {
+                sub.cell = None;
+                sub.pbc = [false; 3];
+            }
+            let mut part_forces = vec![[0.0; 3]; sub.len()];
+            let energy = part
+                .model
+                .energy_forces(&sub, &mut part_forces)
+                .map_err(|error| match error {
+                    // Kept as it is, so that the search sees a worker's death.
+                    PotentialError::WorkerDied { model, pid, status } => {
+                        PotentialError::WorkerDied {
+                            model: format!("composite part {}: {model}", part.label),
+                            pid,
+                            status,
                         }
-                        error => PotentialError::Engine {
-                            model: "composite".into(),
-                            message: format!("part {}: {error}", part.label),
-                        },
-                    })?;
-                let cached = Cached {
-                    positions,
-                    cell: structure.cell,
-                    pbc: structure.pbc,
-                    energy,
-                    forces: part_forces,
-                };
-                *guard = if all_fixed {
-                    Some(cached.clone())
-                } else {
-                    None
-                };
-                scatter(&cached, &part.atoms, forces);
-                energies.push(energy);
-            } else if let Some(cached) = guard.as_ref() {
-                scatter(cached, &part.atoms, forces);
-                energies.push(cached.energy);
+                    }
+                    error => PotentialError::Engine {
+                        model: "composite".into(),
+                        message: format!("part {}: {error}", part.label),
+                    },
+                })?;
+            let cached = Cached {
+                positions,
+                cell: structure.cell,
+                pbc: structure.pbc,
+                energy,
+                forces: part_forces,
+            };
+            scatter(&cached, &part.atoms, forces);
+            energies.push(energy);
+            if all_fixed {
+                *lock() = Some(cached);
             }
         }
         let coupling = match &self.coupling {
