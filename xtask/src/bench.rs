@@ -6,6 +6,7 @@
 
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::OnceLock;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -37,14 +38,57 @@ const GROUPS: &[(&str, Group)] = &[
     ("ipi", crate::ipi::run),
 ];
 
+/// Options after the group names that narrow what a group measures.
+#[derive(Debug, Default)]
+pub struct Options {
+    /// `--system NAME` (repeatable): the relax group measures only the
+    /// trial systems whose short name contains one of these (and skips its
+    /// EMT tables).
+    pub systems: Vec<String>,
+    /// `--no-peers`: curvhop's rows only in the relax trial tables (quick comparisons of its own changes).
+    pub no_peers: bool,
+}
+
+static OPTIONS: OnceLock<Options> = OnceLock::new();
+
+/// The options of this run (empty before [`run`] parses them).
+pub fn options() -> &'static Options {
+    OPTIONS.get_or_init(Options::default)
+}
+
+/// Group names and options from the command line.
+fn parse(arguments: &[String]) -> Result<(Vec<String>, Options)> {
+    let mut names = Vec::new();
+    let mut options = Options::default();
+    let mut rest = arguments.iter();
+    while let Some(argument) = rest.next() {
+        match argument.as_str() {
+            "--system" => match rest.next() {
+                Some(name) => options.systems.push(name.clone()),
+                None => bail!("--system needs a name (e.g. `--system ch4`)"),
+            },
+            "--no-peers" => options.no_peers = true,
+            other if other.starts_with("--") => {
+                bail!("unknown option `{other}`; options: --system NAME, --no-peers")
+            }
+            _ => names.push(argument.clone()),
+        }
+    }
+    Ok((names, options))
+}
+
 /// Names of the benchmark groups.
 pub fn group_names() -> Vec<&'static str> {
     GROUPS.iter().map(|(name, _)| *name).collect()
 }
 
 /// Run the named groups (all when `names` is empty).
-pub fn run(names: &[String]) -> Result<()> {
-    for name in names {
+pub fn run(arguments: &[String]) -> Result<()> {
+    let (names, options) = parse(arguments)?;
+    if OPTIONS.set(options).is_err() {
+        bail!("benchmark options set twice");
+    }
+    for name in &names {
         if !GROUPS.iter().any(|(group, _)| group == name) {
             bail!(
                 "unknown benchmark group `{name}`; groups: {}",

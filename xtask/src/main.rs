@@ -4,7 +4,10 @@
 //! `cargo xtask bench [GROUP…]` times curvhop and its peers (ASE, scipy,
 //! geomeTRIC, installed into a throwaway virtualenv under `target/`) in the
 //! same run, prints a Markdown table per group and writes
-//! `target/bench/GROUP.json`.
+//! `target/bench/GROUP.json`. `--system NAME` narrows the relax group to
+//! the trial systems whose short name (`ra_valence`, `ra_gfnff`, `beta_au`,
+//! `ch4_ag`) contains NAME; `--no-peers` leaves the peers out of the trial
+//! tables.
 //!
 //! `cargo xtask bench-paper` runs the seed paper's tables and figures and
 //! writes them beside the paper's numbers (`docs/paper`).
@@ -34,7 +37,7 @@ fn main() -> Result<()> {
         Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper"),
         None => {
             println!(
-                "usage: cargo xtask bench [GROUP...]   groups: {}\n       cargo xtask bench-paper [--help]",
+                "usage: cargo xtask bench [GROUP...] [--system NAME]... [--no-peers]   groups: {}\n       cargo xtask bench-paper [--help]",
                 bench::group_names().join(", ")
             );
             Ok(())

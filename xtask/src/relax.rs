@@ -211,6 +211,10 @@ fn peers(path: &str) -> Result<Vec<Outcome>> {
 
 /// Relax each case with every optimizer, ours and ASE's; report steps, evaluations, time.
 pub fn run() -> Result<Vec<Row>> {
+    if !crate::bench::options().systems.is_empty() {
+        // `--system` asks for some of the trial systems only.
+        return crate::relax_trials::run();
+    }
     let directory = project_root().join("target").join("bench");
     std::fs::create_dir_all(&directory)?;
     let mut rows = Vec::new();

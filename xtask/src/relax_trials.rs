@@ -226,8 +226,17 @@ pub fn run() -> Result<Vec<Row>> {
     let worker = WorkerCommand::curvhop(&curvhop);
     let directory = project_root().join("target/bench/relax_trials");
     std::fs::create_dir_all(&directory)?;
+    let options = crate::bench::options();
     let mut rows = Vec::new();
     for system in systems() {
+        if !options.systems.is_empty()
+            && !options
+                .systems
+                .iter()
+                .any(|s| system.stem.contains(s.as_str()))
+        {
+            continue;
+        }
         let reference = atoms::io::read_first(&project_root().join(system.structure))?;
         let config: PotentialConfig = serde_json::from_value(system.model.clone())?;
         let model = config.build_with(&reference, Some(&worker))?;
@@ -263,11 +272,32 @@ pub fn run() -> Result<Vec<Row>> {
             let mut outcomes = Vec::new();
             for path in &trials {
                 let trial = atoms::io::read_first(path)?;
-                outcomes.push(ours(&*model, &minimum.structure, &trial, kind).ok());
+                let outcome = ours(&*model, &minimum.structure, &trial, kind).ok();
+                // Progress, and the per-trial figures behind the means.
+                match &outcome {
+                    Some(o) => eprintln!(
+                        "{} {code}: {} evaluations, {:.6} eV, {:.0} ms{}",
+                        path.file_name().unwrap_or_default().to_string_lossy(),
+                        o.evaluations,
+                        o.energy,
+                        o.seconds * 1e3,
+                        if o.converged { "" } else { ", not converged" }
+                    ),
+                    None => eprintln!(
+                        "{} {code}: failed",
+                        path.file_name().unwrap_or_default().to_string_lossy()
+                    ),
+                }
+                outcomes.push(outcome);
             }
             results.push((code.to_string(), outcomes));
         }
-        for (code, outcome) in peers(&curvhop, &hello, &minimum_path, &trials)? {
+        let peer_outcomes = if options.no_peers {
+            Vec::new()
+        } else {
+            peers(&curvhop, &hello, &minimum_path, &trials)?
+        };
+        for (code, outcome) in peer_outcomes {
             match results.iter_mut().find(|(c, _)| *c == code) {
                 Some((_, list)) => list.push(outcome),
                 None => results.push((code, vec![outcome])),
