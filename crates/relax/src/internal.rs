@@ -17,13 +17,23 @@
 //!
 //! **Model Hessian.** geomeTRIC's diagonal guess in the primitives
 //! (Schlegel's bond rule A/(r − B)³ with r in bohr, 0.160/0.250 Eₕ/rad² for
-//! bends, 0.023 for torsions, 0.045 for out-of-plane angles), taken to the
-//! DICs as Uᵀ H U; 0.05 Eₕ/bohr² for translations, the same times the
-//! fragment's mean squared radius for its rotations (rad); `alpha` for
-//! Cartesian atoms (ASE's 70 eV/Å²).
+//! bends, 0.023 for torsions, 0.045 for out-of-plane angles), all times 0.7,
+//! taken to the DICs as Uᵀ H U. The factor is measured: on the basin-hopping
+//! trials of retinoic acid (`cargo xtask bench relax`) the BFGS updates find
+//! the curvature along the steps at 0.55–0.6 of the model's (yᵀs / sᵀHs),
+//! and 0.7 cut the mean gradient evaluations with GFN-FF from 37.6 to 32.0,
+//! neutral on the other systems (0.5 was worse with the valence model).
+//! Then 0.05 Eₕ/bohr² for translations, the same times the
+//! fragment's mean squared radius for its rotations (rad); 0.05 Eₕ/bohr² for
+//! Cartesian atoms too, as geomeTRIC has for its Cartesian primitives (ASE's
+//! 70 eV/Å² is an order of magnitude stiffer than a metal surface atom's
+//! bonds: with it the free Ag atoms of CH4/Ag(111) crept, and the
+//! relaxations needed 1.7× the gradient evaluations).
 //!
-//! **Step.** g_q = (B̃ᵀ)⁻¹ g_x; Newton step in q (|eigenvalues| of the
-//! Hessian, so that a negative curvature still steps downhill), shifted
+//! **Step.** g_q = (B̃ᵀ)⁻¹ g_x (B̃⁻¹ by LU: B̃ is square); Newton step in q
+//! (by Cholesky when the Hessian is positive definite and the step within
+//! the trust radius, as it mostly is; otherwise from the eigen-decomposition
+//! with |eigenvalues|, so that a negative curvature still steps downhill), shifted
 //! when its first-order Cartesian image B̃⁻¹ Δq moves the free atoms by more
 //! than the trust radius (root-mean-square over free atoms); the step is
 //! back-transformed iteratively (`dic`). The energy change against the
@@ -40,10 +50,11 @@
 
 use atoms::Structure;
 use dic::{BlockKind, CoordinateSystem, DicError, DicOptions, generalized_inverse};
+use faer::linalg::solvers::{DenseSolveCore, PartialPivLu, Solve};
 use faer::{Mat, Side};
 use internals::{Connectivity, Geometry, Kind, PrimitiveSet};
 
-use super::{Objective, Point, RelaxError, RelaxOptions};
+use super::{Objective, Point, RelaxError};
 
 /// Hartree in eV.
 const HARTREE: f64 = 27.211_386_245_988;
@@ -55,8 +66,10 @@ const TRUST_START: f64 = 0.1;
 const TRUST_MAX: f64 = 0.3;
 /// Smallest trust radius (Å): steps are no longer rejected below it.
 const TRUST_MIN: f64 = 1.2e-3;
-/// Curvature of a rigid translation (eV/Å²): geomeTRIC's 0.05 Eₕ/bohr².
+/// Curvature of a rigid translation and of a Cartesian coordinate (eV/Å²): geomeTRIC's 0.05 Eₕ/bohr².
 const RIGID_CURVATURE: f64 = 0.05 * HARTREE / (BOHR * BOHR);
+/// Factor on Schlegel's primitive curvatures (see the module documentation).
+const MODEL_SCALE: f64 = 0.7;
 /// Smallest |eigenvalue| of the Hessian used in a step (eV per coordinate unit²).
 const CURVATURE_FLOOR: f64 = 1e-3;
 
@@ -202,22 +215,21 @@ fn primitive_curvatures(set: &PrimitiveSet, structure: &Structure) -> Result<Vec
             Kind::OutOfPlane => 0.045 * HARTREE,
         });
     }
+    for x in &mut k {
+        *x *= MODEL_SCALE;
+    }
     Ok(k)
 }
 
 /// The model Hessian of `system` at `structure` (see the module documentation).
-fn model_hessian(
-    system: &CoordinateSystem,
-    structure: &Structure,
-    alpha: f64,
-) -> Result<Mat<f64>, DicError> {
+fn model_hessian(system: &CoordinateSystem, structure: &Structure) -> Result<Mat<f64>, DicError> {
     let n = system.len();
     let mut h = Mat::<f64>::zeros(n, n);
     for (b, block) in system.blocks().iter().enumerate() {
         let range = system.block_range(b);
         if block.kind() == BlockKind::Cartesian {
             for i in range {
-                h[(i, i)] = alpha;
+                h[(i, i)] = RIGID_CURVATURE;
             }
             continue;
         }
@@ -321,12 +333,11 @@ impl State {
         structure: &Structure,
         free: &[usize],
         gx: &[f64],
-        options: &RelaxOptions,
         dic_options: &DicOptions,
     ) -> Result<Self, DicError> {
         let coordinates = Coordinates::build(structure, dic_options)?;
         let (coordinates, inverse) = Self::invertible(coordinates, structure, free, dic_options)?;
-        let hessian = model_hessian(&coordinates.system, structure, options.alpha)?;
+        let hessian = model_hessian(&coordinates.system, structure)?;
         let gradient = mul_transposed(&inverse, gx);
         Ok(Self {
             coordinates,
@@ -366,7 +377,6 @@ impl State {
         &mut self,
         free: &[usize],
         gx: &[f64],
-        options: &RelaxOptions,
         dic_options: &DicOptions,
     ) -> Result<(), DicError> {
         let old_b = self.coordinates.free_b(&self.structure, free);
@@ -379,7 +389,7 @@ impl State {
                 let m = &b * &inverse;
                 m.transpose() * &self.hessian * &m
             }
-            _ => model_hessian(&coordinates.system, &self.structure, options.alpha)?,
+            _ => model_hessian(&coordinates.system, &self.structure)?,
         };
         self.gradient = mul_transposed(&inverse, gx);
         self.coordinates = coordinates;
@@ -395,52 +405,60 @@ impl State {
         if n == 0 {
             return None;
         }
+        // Mostly the Hessian is positive definite and the Newton step within
+        // the trust radius: a Cholesky solve then gives the step without the
+        // eigen-decomposition (most of the optimizer's own work per step).
+        if let Ok(llt) = self.hessian.llt(Side::Lower) {
+            let rhs = Mat::<f64>::from_fn(n, 1, |i, _| -self.gradient[i]);
+            let solved = llt.solve(&rhs);
+            let newton: Vec<f64> = (0..n).map(|i| solved[(i, 0)]).collect();
+            if newton.iter().all(|x| x.is_finite()) && rms(&mul(&self.inverse, &newton)) <= trust {
+                return Some(newton);
+            }
+        }
         let evd = self.hessian.self_adjoint_eigen(Side::Lower).ok()?;
         let s = evd.S().column_vector();
         let v = evd.U().to_owned();
         let curvature: Vec<f64> = (0..n).map(|i| s[i].abs().max(CURVATURE_FLOOR)).collect();
-        let projected: Vec<f64> = (0..n)
-            .map(|i| super::dot(v.col_as_slice(i), &self.gradient))
-            .collect();
-        let at = |shift: f64| -> Vec<f64> {
-            let mut dq = vec![0.0; n];
-            for i in 0..n {
-                let c = -projected[i] / (curvature[i] + shift);
-                for (d, vi) in dq.iter_mut().zip(v.col_as_slice(i)) {
-                    *d += c * vi;
-                }
-            }
-            dq
+        let projected = mul_transposed(&v, &self.gradient);
+        // The Cartesian image of each eigenvector, so that a trial shift
+        // costs one matrix-vector product (the shift search takes dozens).
+        let image = &self.inverse * &v;
+        let coefficients = |shift: f64| -> Vec<f64> {
+            (0..n)
+                .map(|i| -projected[i] / (curvature[i] + shift))
+                .collect()
         };
-        let length = |dq: &[f64]| rms(&mul(&self.inverse, dq));
-        let newton = at(0.0);
-        if length(&newton) <= trust {
+        let at = |shift: f64| -> Vec<f64> { mul(&v, &coefficients(shift)) };
+        let length = |shift: f64| rms(&mul(&image, &coefficients(shift)));
+        if length(0.0) <= trust {
+            let newton = at(0.0);
             return newton.iter().all(|x| x.is_finite()).then_some(newton);
         }
         // A level shift μ ≥ 0 shortens the step monotonically; bracket it, then bisect.
         let (mut low, mut high) = (0.0, curvature.iter().copied().fold(1.0, f64::max));
         for _ in 0..60 {
-            if length(&at(high)) <= trust {
+            if length(high) <= trust {
                 break;
             }
             low = high;
             high *= 4.0;
         }
-        let mut dq = at(high);
+        let mut shift = high;
         for _ in 0..60 {
             let middle = 0.5 * (low + high);
-            let trial = at(middle);
-            let l = length(&trial);
+            let l = length(middle);
             if l > trust {
                 low = middle;
             } else {
                 high = middle;
-                dq = trial;
+                shift = middle;
                 if l > 0.99 * trust {
                     break;
                 }
             }
         }
+        let dq = at(shift);
         dq.iter().all(|x| x.is_finite()).then_some(dq)
     }
 
@@ -469,14 +487,13 @@ impl State {
         gx: &[f64],
         s: &[f64],
         free: &[usize],
-        options: &RelaxOptions,
         dic_options: &DicOptions,
     ) -> Result<(), DicError> {
         self.structure = structure;
         let inverse = self
             .coordinates
             .free_b(&self.structure, free)
-            .and_then(|b| generalized_inverse(b.as_ref()));
+            .and_then(|b| square_inverse(&b));
         match inverse {
             Ok(inverse) => {
                 let gradient = mul_transposed(&inverse, gx);
@@ -489,14 +506,35 @@ impl State {
                 self.inverse = inverse;
                 self.gradient = gradient;
                 if self.coordinates.bonds_changed(&self.structure, dic_options) {
-                    self.rebuild(free, gx, options, dic_options)?;
+                    self.rebuild(free, gx, dic_options)?;
                 }
                 Ok(())
             }
             // B̃ turned singular: the coordinates no longer describe the structure.
-            Err(_) => self.rebuild(free, gx, options, dic_options),
+            Err(_) => self.rebuild(free, gx, dic_options),
         }
     }
+}
+
+/// B̃⁻¹ of a square B̃ by LU with partial pivoting: a quarter of the work of
+/// the generalized inverse Bᵀ(B Bᵀ)⁻¹, which it equals for a square B̃.
+///
+/// A pivot below 1e-10 of the largest (B̃ numerically singular) is an error,
+/// as the generalized inverse's failed Cholesky factor is.
+fn square_inverse(b: &Mat<f64>) -> Result<Mat<f64>, DicError> {
+    check_square(b)?;
+    let lu = PartialPivLu::new(b.as_ref());
+    let u = lu.U();
+    let pivots: Vec<f64> = (0..u.nrows()).map(|i| u[(i, i)].abs()).collect();
+    let largest = pivots.iter().copied().fold(0.0, f64::max);
+    if pivots.iter().any(|&p| !(p > 1e-10 * largest)) {
+        return Err(DicError::SingularJacobian { block: 0 });
+    }
+    let inverse = lu.inverse();
+    if (0..inverse.ncols()).any(|j| inverse.col_as_slice(j).iter().any(|x| !x.is_finite())) {
+        return Err(DicError::SingularJacobian { block: 0 });
+    }
+    Ok(inverse)
 }
 
 /// B̃ must be square: one coordinate per free Cartesian component.
@@ -533,7 +571,6 @@ fn bfgs_update(hessian: &mut Mat<f64>, s: &[f64], y: &[f64]) {
 
 /// The internal-coordinate optimizer's state across steps.
 pub(super) struct Internal {
-    options: RelaxOptions,
     dic: DicOptions,
     trust: f64,
     state: Option<State>,
@@ -541,9 +578,8 @@ pub(super) struct Internal {
 }
 
 impl Internal {
-    pub(super) fn new(options: &RelaxOptions, n: usize) -> Self {
+    pub(super) fn new(n: usize) -> Self {
         Self {
-            options: options.clone(),
             dic: DicOptions::default(),
             trust: TRUST_START,
             state: None,
@@ -564,14 +600,8 @@ impl Internal {
             Some(state) => state,
             None => {
                 // The objective's structure is the current point (its last evaluation).
-                let state = State::new(
-                    &objective.structure,
-                    &free,
-                    &point.gradient,
-                    &self.options,
-                    &self.dic,
-                )
-                .map_err(coordinates_error(step_index))?;
+                let state = State::new(&objective.structure, &free, &point.gradient, &self.dic)
+                    .map_err(coordinates_error(step_index))?;
                 self.state.insert(state)
             }
         };
@@ -580,14 +610,10 @@ impl Internal {
             let Some(dq) = state.step(self.trust) else {
                 // No usable Newton step (a broken Hessian): start again from the model.
                 state
-                    .rebuild(&free, &point.gradient, &self.options, &self.dic)
+                    .rebuild(&free, &point.gradient, &self.dic)
                     .map_err(coordinates_error(step_index))?;
-                state.hessian = model_hessian(
-                    &state.coordinates.system,
-                    &state.structure,
-                    self.options.alpha,
-                )
-                .map_err(coordinates_error(step_index))?;
+                state.hessian = model_hessian(&state.coordinates.system, &state.structure)
+                    .map_err(coordinates_error(step_index))?;
                 if rebuilt {
                     return Err(RelaxError::SingularHessian { step: step_index });
                 }
@@ -603,7 +629,7 @@ impl Internal {
                 Ok(done) => (done.structure, true),
                 Err(_) if !rebuilt => {
                     state
-                        .rebuild(&free, &point.gradient, &self.options, &self.dic)
+                        .rebuild(&free, &point.gradient, &self.dic)
                         .map_err(coordinates_error(step_index))?;
                     rebuilt = true;
                     continue;
@@ -653,14 +679,7 @@ impl Internal {
                 }
             };
             state
-                .accept(
-                    trial_structure,
-                    &self.trial.gradient,
-                    &s,
-                    &free,
-                    &self.options,
-                    &self.dic,
-                )
+                .accept(trial_structure, &self.trial.gradient, &s, &free, &self.dic)
                 .map_err(coordinates_error(step_index))?;
             std::mem::swap(point, &mut self.trial);
             return Ok(());
@@ -709,14 +728,7 @@ mod tests {
         let free = s.free_indices();
         let model = Valence::new(&s).expect("valence");
         let (_, g) = energy_gradient(&model, &s, &free);
-        let state = State::new(
-            &s,
-            &free,
-            &g,
-            &RelaxOptions::default(),
-            &DicOptions::default(),
-        )
-        .expect("state");
+        let state = State::new(&s, &free, &g, &DicOptions::default()).expect("state");
         let counts = state.coordinates.system.counts();
         // Ethane is one subsystem; the fixed oxygen has no coordinate.
         assert_eq!((counts.translations, counts.rotations), (3, 3));
@@ -747,7 +759,7 @@ mod tests {
             let free = s.free_indices();
             let model = Valence::new(&ethane_over_a_fixed_atom()).expect("valence");
             let (_, g) = energy_gradient(&model, &s, &free);
-            let state = State::new(&s, &free, &g, &RelaxOptions::default(), &DicOptions::default())
+            let state = State::new(&s, &free, &g, &DicOptions::default())
                 .expect("state");
             let h = 1e-5;
             let energy_at = |sign: f64| {

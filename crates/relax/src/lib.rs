@@ -743,7 +743,7 @@ impl Method {
             OptimizerKind::Bfgs => Method::Bfgs(Box::new(bfgs::Bfgs::new(options, dimension))),
             OptimizerKind::Fire => Method::Fire(fire::Fire::new(options, dimension)),
             OptimizerKind::Internal => {
-                Method::Internal(Box::new(internal::Internal::new(options, dimension)))
+                Method::Internal(Box::new(internal::Internal::new(dimension)))
             }
         }
     }
