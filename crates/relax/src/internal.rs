@@ -527,7 +527,7 @@ fn square_inverse(b: &Mat<f64>) -> Result<Mat<f64>, DicError> {
     let u = lu.U();
     let pivots: Vec<f64> = (0..u.nrows()).map(|i| u[(i, i)].abs()).collect();
     let largest = pivots.iter().copied().fold(0.0, f64::max);
-    if pivots.iter().any(|&p| !(p > 1e-10 * largest)) {
+    if !largest.is_finite() || pivots.iter().any(|&p| p.is_nan() || p <= 1e-10 * largest) {
         return Err(DicError::SingularJacobian { block: 0 });
     }
     let inverse = lu.inverse();
