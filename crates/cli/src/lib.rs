@@ -2,8 +2,9 @@
 //!
 //! [`run`] is the whole program, so that end-to-end tests can drive it from a
 //! binary of their own. Each subcommand lives in its own module with an `Args`
-//! struct and a `run(args) -> anyhow::Result<()>`; library errors become one
-//! readable line plus context on stderr and exit code 1 (2 for usage errors).
+//! struct and a `run(args) -> anyhow::Result<()>`; an error becomes one
+//! readable line plus context on stderr and an exit code that says what
+//! failed ([`ExitStatus`]: 1 input, 2 usage, 3 engine, 4 output, 70 a bug).
 //!
 //! ```
 //! use std::ffi::OsStr;
@@ -68,8 +69,143 @@ pub enum Command {
     Worker(worker::Args),
 }
 
+/// What a run of the program came to, as its exit code says it.
+///
+/// The codes are documented in the README ("Exit codes"); Rust's panic code
+/// 101 is never one of them, as [`run`] turns a panic into [`ExitStatus::Internal`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExitStatus {
+    /// 0: the command did what it was asked.
+    Success,
+    /// 1: the input is wrong (a file, a config key, a selection, a value):
+    /// the message names it.
+    Input,
+    /// 2: the command line is wrong (unknown flag, missing argument).
+    Usage,
+    /// 3: the energy model's engine failed (an xtb error, a worker process
+    /// that died, an i-PI engine that never connected).
+    Engine,
+    /// 4: an output could not be written (a full disk, a directory without
+    /// write permission, a closed stdout other than a pipe's reader leaving).
+    Output,
+    /// 70: a bug in curvhop (a panic), reported as an internal error.
+    Internal,
+}
+
+impl ExitStatus {
+    /// The process exit code.
+    pub fn code(self) -> u8 {
+        match self {
+            ExitStatus::Success => 0,
+            ExitStatus::Input => 1,
+            ExitStatus::Usage => 2,
+            ExitStatus::Engine => 3,
+            ExitStatus::Output => 4,
+            ExitStatus::Internal => 70,
+        }
+    }
+
+    /// What failed in `error`, from the typed errors in its chain: the
+    /// engine's failures, an output that could not be written (a
+    /// `std::io::Error` reaches the top only from the program's own writes:
+    /// the libraries' readers wrap theirs in typed errors), else the input.
+    pub fn of(error: &anyhow::Error) -> ExitStatus {
+        use ::relax::RelaxError;
+        use ::search::SearchError;
+        use ::search::output::OutputError;
+        use potentials::PotentialError;
+        let engine = |error: &PotentialError| {
+            matches!(
+                error,
+                PotentialError::Engine { .. }
+                    | PotentialError::WorkerDied { .. }
+                    | PotentialError::NoClient { .. }
+            )
+        };
+        for cause in error.chain() {
+            if let Some(error) = cause.downcast_ref::<PotentialError>() {
+                if engine(error) {
+                    return ExitStatus::Engine;
+                }
+            } else if let Some(RelaxError::Potential { error, .. }) =
+                cause.downcast_ref::<RelaxError>()
+            {
+                if engine(error) {
+                    return ExitStatus::Engine;
+                }
+            } else if let Some(error) = cause.downcast_ref::<SearchError>() {
+                match error {
+                    SearchError::Engine(_) | SearchError::WorkerDeaths { .. } => {
+                        return ExitStatus::Engine;
+                    }
+                    SearchError::Start(RelaxError::Potential { error, .. }) if engine(error) => {
+                        return ExitStatus::Engine;
+                    }
+                    SearchError::Observer(_) => return ExitStatus::Output,
+                    _ => {}
+                }
+            } else if let Some(OutputError::Io { .. }) = cause.downcast_ref::<OutputError>() {
+                return ExitStatus::Output;
+            } else if cause.downcast_ref::<std::io::Error>().is_some() {
+                return ExitStatus::Output;
+            }
+        }
+        ExitStatus::Input
+    }
+}
+
+impl From<ExitStatus> for ExitCode {
+    fn from(status: ExitStatus) -> Self {
+        ExitCode::from(status.code())
+    }
+}
+
 /// Parse `args` (program name first), run the subcommand and return the exit code.
+///
+/// A panic anywhere below is a bug: it is reported on stderr as one
+/// `curvhop: internal error: …` line asking for a bug report, and the exit
+/// code is 70 ([`ExitStatus::Internal`]), never Rust's 101.
 pub fn run<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    guarded(|| run_command(args)).into()
+}
+
+/// `command`'s status, or [`ExitStatus::Internal`] when it panics.
+fn guarded(command: impl FnOnce() -> ExitStatus) -> ExitStatus {
+    report_panics_as_internal_errors();
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(command)).unwrap_or(ExitStatus::Internal)
+}
+
+/// Replace the default panic message (several lines, a backtrace hint) by
+/// one line saying that this is curvhop's bug and what to send with a report.
+fn report_panics_as_internal_errors() {
+    static INSTALL: std::sync::Once = std::sync::Once::new();
+    INSTALL.call_once(|| {
+        std::panic::set_hook(Box::new(|info| {
+            let payload = info.payload();
+            let message = payload
+                .downcast_ref::<&str>()
+                .copied()
+                .or_else(|| payload.downcast_ref::<String>().map(String::as_str))
+                .unwrap_or("panic");
+            let place = info
+                .location()
+                .map(|l| format!(" at {}:{}", l.file(), l.line()))
+                .unwrap_or_default();
+            eprintln!(
+                "curvhop: internal error: {message}{place} (this is a bug in curvhop {}: \
+                 please report it with the command line and its input files)",
+                env!("CARGO_PKG_VERSION")
+            );
+        }));
+    });
+}
+
+/// [`run`] without the panic guard.
+fn run_command<I, T>(args: I) -> ExitStatus
 where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
@@ -80,15 +216,16 @@ where
             // clap prints help and version to stdout and usage errors to stderr.
             let _ = error.print();
             return if error.use_stderr() {
-                ExitCode::from(2)
+                ExitStatus::Usage
             } else {
-                ExitCode::SUCCESS
+                ExitStatus::Success
             };
         }
     };
     // Each subcommand arm: `Command::Name(args) => name::run(args)`, giving an
     // anyhow::Result<()>; an Err is printed as `curvhop: error: {error:#}` on
-    // stderr (one line with its context chain) and exits with code 1.
+    // stderr (one line with its context chain) and exits with the code of
+    // what failed (ExitStatus::of).
     let result = match cli.command {
         Command::Coords(args) => coords::run(args),
         Command::Energy(args) => energy::run(args),
@@ -99,10 +236,10 @@ where
         Command::Worker(args) => worker::run(args),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => ExitStatus::Success,
         Err(error) => {
             eprintln!("curvhop: error: {error:#}");
-            ExitCode::from(1)
+            ExitStatus::of(&error)
         }
     }
 }
@@ -143,4 +280,34 @@ pub fn constraints(texts: &[String]) -> anyhow::Result<Vec<constraints::Constrai
                 .map_err(|e| anyhow::anyhow!("--constrain: {e}"))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panic_is_an_internal_error_not_rusts_101() {
+        let status = guarded(|| panic!("a bug"));
+        assert_eq!(status, ExitStatus::Internal);
+        assert_eq!(status.code(), 70);
+        assert_eq!(guarded(|| ExitStatus::Input).code(), 1);
+    }
+
+    #[test]
+    fn typed_errors_give_their_exit_codes() {
+        let engine = anyhow::Error::new(potentials::PotentialError::NoClient {
+            model: "ipi".into(),
+            address: "unix:/tmp/ipi_x".into(),
+            seconds: 1.0,
+            hint: "the engine".into(),
+        })
+        .context("energy");
+        assert_eq!(ExitStatus::of(&engine), ExitStatus::Engine);
+        let full = anyhow::Error::new(std::io::Error::from(std::io::ErrorKind::StorageFull))
+            .context("writing out.xyz");
+        assert_eq!(ExitStatus::of(&full), ExitStatus::Output);
+        let input = anyhow::anyhow!("run.toml:3: unknown key");
+        assert_eq!(ExitStatus::of(&input), ExitStatus::Input);
+    }
 }

@@ -221,7 +221,9 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("{}: [search] molecules", args.config.display()))
     };
     let mut search = if args.resume {
-        let checkpoint = read_checkpoint(&out)?;
+        // The checkpoint is the input of --resume: failing to read it is an
+        // input error (exit code 1), not an output failure.
+        let checkpoint = read_checkpoint(&out).map_err(|error| anyhow::anyhow!("{error}"))?;
         let mut changed = Vec::new();
         differences(
             &comparable(checkpoint.context.clone()),
