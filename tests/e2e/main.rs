@@ -4,6 +4,8 @@
 mod common;
 mod coords;
 mod energy;
+mod exit_codes;
+mod hostile;
 mod ipi;
 mod moves;
 mod relax;

@@ -34,6 +34,13 @@ pub struct DicBasis {
     linear: bool,
 }
 
+/// The most atoms of one DIC block. Its eigenproblem is dense, 3n × 3n,
+/// so time grows as n³ and memory as n²: 2000 atoms take minutes and about
+/// 1.6 GB (BENCHMARKS.md, hostile structures); a larger block is an error
+/// ([`DicError::TooLarge`]) rather than a run that never ends or exhausts
+/// memory.
+pub const MAX_BLOCK_ATOMS: usize = 2000;
+
 /// Marks atoms outside a block in the global → local index map.
 pub(crate) const OUTSIDE: usize = usize::MAX;
 
@@ -51,6 +58,7 @@ impl DicBasis {
     ) -> Result<Self, DicError> {
         options.validate()?;
         let atoms = checked_atoms(structure, atoms)?;
+        too_large(atoms.len())?;
         let mut internals = options.internals.clone();
         internals.atoms = Some(atoms.clone());
         internals.join_fragments = true;
@@ -83,6 +91,7 @@ impl DicBasis {
             });
         }
         let n = atoms.len();
+        too_large(n)?;
         let mut local = vec![OUTSIDE; structure.len()];
         for (l, &a) in atoms.iter().enumerate() {
             local[a] = l;
@@ -373,6 +382,17 @@ fn is_linear(primitives: &PrimitiveSet, n: usize) -> bool {
         && !kinds
             .iter()
             .any(|k| matches!(k, Kind::Bend | Kind::Torsion | Kind::OutOfPlane))
+}
+
+/// [`DicError::TooLarge`] for a block of more than [`MAX_BLOCK_ATOMS`] atoms.
+fn too_large(atoms: usize) -> Result<(), DicError> {
+    if atoms > MAX_BLOCK_ATOMS {
+        return Err(DicError::TooLarge {
+            atoms,
+            limit: MAX_BLOCK_ATOMS,
+        });
+    }
+    Ok(())
 }
 
 fn checked_atoms(structure: &Structure, atoms: &[usize]) -> Result<Vec<usize>, DicError> {

@@ -129,6 +129,18 @@ pub enum DicError {
         /// Atoms in the structure.
         n_atoms: usize,
     },
+    /// A block has more atoms than its dense eigenproblem can be solved
+    /// for in bounded time and memory ([`crate::basis::MAX_BLOCK_ATOMS`]).
+    #[error(
+        "{atoms} atoms in one block of curvilinear coordinates: at most {limit} are supported \
+         (a dense 3n × 3n eigenproblem); fix atoms or split the free atoms into subsystems"
+    )]
+    TooLarge {
+        /// Free atoms in the block.
+        atoms: usize,
+        /// The limit.
+        limit: usize,
+    },
     /// A vector of the wrong length (coordinates, displacements, atoms).
     #[error("{what} has {found} entries, expected {expected}")]
     Length {

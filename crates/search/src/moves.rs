@@ -40,7 +40,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MoveError {
     /// Every atom is fixed or the coordinate set is empty: nothing can move.
-    #[error("no free coordinates to move (all atoms fixed or no coordinates selected)")]
+    #[error(
+        "no free coordinates to move (all atoms fixed, a single free atom in DICs, or every coordinate constrained)"
+    )]
     NoFreeCoordinates,
     /// The random displacement came out as exactly zero and cannot be normalized.
     #[error("the random displacement is zero and cannot be normalized to the step width")]
@@ -372,6 +374,11 @@ pub fn build_move(
             }
             excluded.sort_unstable();
             excluded.dedup();
+            let movable = (0..reference.len())
+                .any(|i| !reference.fixed[i] && excluded.binary_search(&i).is_err());
+            if !movable {
+                return Err(MoveError::NoFreeCoordinates);
+            }
             Ok(Box::new(ExcludingAtoms {
                 inner: CartesianMove::new(options.step_width)?,
                 excluded,
@@ -440,6 +447,12 @@ impl CurvilinearMove {
             cached: None,
         };
         let system = mover.build(reference)?;
+        // Refused now rather than in every step: with no coordinate to
+        // displace (all atoms fixed, one free atom in DICs, everything
+        // constrained) a search would only record failed steps.
+        if system.available().is_empty() {
+            return Err(MoveError::NoFreeCoordinates);
+        }
         mover.cached = Some((reference.clone(), system));
         Ok(mover)
     }
