@@ -657,3 +657,21 @@ fn bad_input_is_an_error_value() {
     };
     assert!(CoordinateSystem::dic(&s, &bad).is_err());
 }
+
+/// A block beyond `MAX_BLOCK_ATOMS` is refused before anything dense is
+/// allocated (10⁵ atoms would need a 3·10⁵ × 3·10⁵ matrix).
+#[test]
+fn a_block_over_the_atom_limit_is_refused() {
+    let n = curvhop_dic::basis::MAX_BLOCK_ATOMS + 1;
+    // Argon on a line 4 Å apart: no bonds, so the refusal is for size alone.
+    let s = Structure::new(
+        vec![18; n],
+        (0..n).map(|i| [4.0 * i as f64, 0.0, 0.0]).collect(),
+    );
+    match CoordinateSystem::dic(&s, &DicOptions::default()) {
+        Err(DicError::TooLarge { atoms, limit }) => {
+            assert_eq!((atoms, limit), (n, n - 1));
+        }
+        other => panic!("expected TooLarge, got {:?}", other.map(|s| s.len())),
+    }
+}
