@@ -8,9 +8,13 @@
 //!
 //! `cargo xtask bench-paper` runs the seed paper's tables and figures and
 //! writes them beside the paper's numbers (`docs/paper`).
+//!
+//! `cargo xtask fuzz [--seconds S]` runs every libFuzzer target of `fuzz/`
+//! for S seconds and prints executions and findings.
 
 mod bench;
 mod dic;
+mod fuzz;
 mod internals;
 mod ipi;
 mod neighbours;
@@ -31,10 +35,11 @@ fn main() -> Result<()> {
     match task.as_deref() {
         Some("bench") => bench::run(&rest),
         Some("bench-paper") => paper::run(&rest),
-        Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper"),
+        Some("fuzz") => fuzz::run(&rest),
+        Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper, fuzz"),
         None => {
             println!(
-                "usage: cargo xtask bench [GROUP...]   groups: {}\n       cargo xtask bench-paper [--help]",
+                "usage: cargo xtask bench [GROUP...]   groups: {}\n       cargo xtask bench-paper [--help]\n       cargo xtask fuzz [--seconds S] [--runs N] [TARGET...]",
                 bench::group_names().join(", ")
             );
             Ok(())
