@@ -315,5 +315,30 @@ fn a_structure_too_large_for_curvilinear_coordinates_is_refused_quickly() {
         &["coords", &file],
         "101277 atoms in one block of curvilinear coordinates: at most 2000 are supported",
     );
+    // 97556 bonded copper atoms (fcc, 29³ cells): refused before their
+    // primitives (millions of bends and torsions) are built.
+    let a = 3.61;
+    let basis = [
+        [0.0, 0.0, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.5, 0.0, 0.5],
+        [0.0, 0.5, 0.5],
+    ];
+    let mut text = String::from("97556\n\n");
+    for i in 0..29 {
+        for j in 0..29 {
+            for k in 0..29 {
+                for b in basis {
+                    let (x, y, z) = (i as f64 + b[0], j as f64 + b[1], k as f64 + b[2]);
+                    text.push_str(&format!("Cu {} {} {}\n", a * x, a * y, a * z));
+                }
+            }
+        }
+    }
+    let file = write(&dir.join("cu100k.xyz"), &text);
+    refused(
+        &["coords", &file],
+        "97556 atoms in one block of curvilinear coordinates: at most 2000 are supported",
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -45,6 +45,22 @@ pub struct Args {
 /// Build the coordinates of `args.file` and print them.
 pub fn run(args: Args) -> Result<()> {
     let structure = atoms::io::read_first(&args.file)?;
+    // Refused before the primitives are built: their number grows with the
+    // neighbours of every atom (10⁵ bonded metal atoms: over 20 GB and many
+    // minutes) only for the DICs to be refused afterwards.
+    let free = structure.free_indices().len();
+    if args.subsystems.is_empty() && free > dic::basis::MAX_BLOCK_ATOMS {
+        return Err(dic::DicError::TooLarge {
+            atoms: free,
+            limit: dic::basis::MAX_BLOCK_ATOMS,
+        })
+        .with_context(|| {
+            format!(
+                "building curvilinear coordinates for {}",
+                args.file.display()
+            )
+        });
+    }
     let options = Options {
         bond_tolerance: args.bond_tolerance,
         linear_angle: args.linear_angle.to_radians(),
