@@ -86,7 +86,7 @@ pub enum ExitStatus {
     /// that died, an i-PI engine that never connected).
     Engine,
     /// 4: an output could not be written (a full disk, a directory without
-    /// write permission, a closed stdout other than a pipe's reader leaving).
+    /// write permission, stdout on a full disk; a pipe whose reader exits early is no failure).
     Output,
     /// 70: a bug in curvhop (a panic), reported as an internal error.
     Internal,

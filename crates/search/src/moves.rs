@@ -735,6 +735,42 @@ mod tests {
     }
 
     #[test]
+    fn a_move_with_nothing_to_displace_is_refused_at_setup() {
+        let mut fixed = water_on_fixed_atom();
+        fixed.fixed = vec![true; 4];
+        let single = Structure::new(vec![18], vec![[0.0; 3]]);
+        for coords in [
+            MoveCoordinates::Cartesian,
+            MoveCoordinates::Dic,
+            MoveCoordinates::Cdic,
+        ] {
+            let options = MoveOptions {
+                coords,
+                ..MoveOptions::default()
+            };
+            assert_eq!(
+                build_move(&options, &fixed).err(),
+                Some(MoveError::NoFreeCoordinates),
+                "{coords:?}"
+            );
+        }
+        let dic = MoveOptions {
+            coords: MoveCoordinates::Dic,
+            ..MoveOptions::default()
+        };
+        assert_eq!(
+            build_move(&dic, &single).err(),
+            Some(MoveError::NoFreeCoordinates)
+        );
+        // One atom still translates.
+        let cdic = MoveOptions {
+            coords: MoveCoordinates::Cdic,
+            ..MoveOptions::default()
+        };
+        assert!(build_move(&cdic, &single).is_ok());
+    }
+
+    #[test]
     fn all_fixed_and_bad_step_width_are_errors() {
         let mut start = water_on_fixed_atom();
         start.fixed = vec![true; 4];
