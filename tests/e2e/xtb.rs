@@ -289,7 +289,11 @@ fn a_missing_library_names_the_packages_to_install() {
         &[("CURVHOP_LIBXTB", "/nonexistent/libxtb.so.6")],
     );
     let _ = std::fs::remove_dir_all(&directory);
-    assert_eq!(output.status.code(), Some(1));
+    assert_eq!(
+        output.status.code(),
+        Some(3),
+        "a missing engine library is an engine failure (exit code 3)"
+    );
     assert!(output.stdout.is_empty());
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.starts_with("curvhop: error:"), "{stderr}");
@@ -506,7 +510,7 @@ fn consecutive_worker_deaths_stop_a_resumable_search() {
         &[("CURVHOP_WORKER_SEGV_AT", "1")],
     );
     let stderr = String::from_utf8_lossy(&stopped.stderr);
-    assert_eq!(stopped.status.code(), Some(1), "{stderr}");
+    assert_eq!(stopped.status.code(), Some(3), "engine failure: {stderr}");
     assert!(
         stderr.contains("3 consecutive steps") && stderr.contains("SIGSEGV"),
         "{stderr}"
@@ -561,7 +565,7 @@ fn a_libxtb_crash_is_an_error_not_a_crash_of_curvhop() {
     // Uninitialised memory decides whether libxtb dies; when it does, the
     // error says how.
     if !output.status.success() {
-        assert_eq!(output.status.code(), Some(1), "{stderr}");
+        assert_eq!(output.status.code(), Some(3), "engine failure: {stderr}");
         assert!(
             stderr.contains("xtb:gfnff")
                 && stderr.contains("worker process")
