@@ -174,7 +174,8 @@ fn a_second_run_on_a_directory_in_use_is_refused_and_a_killed_runs_lock_is_no_ob
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `curvhop search CONFIG --out OUT` fails (exit code 1) with an error
+/// `curvhop search CONFIG --out OUT` fails (exit code 4: an output place
+/// that cannot be written) with an error
 /// naming `out` and saying `reason`, and writes no steps log.
 fn assert_refused(config: &Path, out: &Path, reason: &str) {
     let output = curvhop(&[
@@ -184,7 +185,7 @@ fn assert_refused(config: &Path, out: &Path, reason: &str) {
         out.to_str().unwrap_or(""),
     ]);
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert_eq!(output.status.code(), Some(4), "{stderr}");
     assert!(
         stderr.contains(&out.display().to_string()) && stderr.contains(reason),
         "{stderr}"
@@ -316,7 +317,7 @@ fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
     let out = place.join("out");
     let full = curvhop(&["search", c, "--out", out.to_str().unwrap_or(""), "--quiet"]);
     let stderr = String::from_utf8_lossy(&full.stderr);
-    assert_eq!(full.status.code(), Some(1), "{stderr}");
+    assert_eq!(full.status.code(), Some(4), "{stderr}");
     assert!(
         stderr.contains("no space left on device")
             && stderr.contains(&out.display().to_string())

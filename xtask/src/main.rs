@@ -15,10 +15,14 @@
 //! `cargo xtask crash` kills a search with SIGKILL at seeded random
 //! instants, resumes it each time and compares the end with an
 //! uninterrupted run (see `crash.rs`).
+//!
+//! `cargo xtask fuzz [--seconds S]` runs every libFuzzer target of `fuzz/`
+//! for S seconds and prints executions and findings.
 
 mod bench;
 mod crash;
 mod dic;
+mod fuzz;
 mod internals;
 mod ipi;
 mod ipi_search;
@@ -41,10 +45,11 @@ fn main() -> Result<()> {
         Some("bench") => bench::run(&rest),
         Some("bench-paper") => paper::run(&rest),
         Some("crash") => crash::run(&rest),
-        Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper, crash"),
+        Some("fuzz") => fuzz::run(&rest),
+        Some(other) => bail!("unknown task `{other}`; tasks: bench, bench-paper, crash, fuzz"),
         None => {
             println!(
-                "usage: cargo xtask bench [GROUP...] [--system NAME]... [--no-peers]   groups: {}\n       cargo xtask bench-paper [--help]\n       cargo xtask crash [--help]",
+                "usage: cargo xtask bench [GROUP...] [--system NAME]... [--no-peers]   groups: {}\n       cargo xtask bench-paper [--help]\n       cargo xtask crash [--help]\n       cargo xtask fuzz [--seconds S] [--runs N] [TARGET...]",
                 bench::group_names().join(", ")
             );
             Ok(())
