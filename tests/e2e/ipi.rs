@@ -219,7 +219,10 @@ fn search(
         // the socket removed; --resume (with new clients) finishes the run.
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert!(output.status.success(), "{stderr}");
-        assert!(stderr.contains("interrupted after"), "{stderr}");
+        assert!(
+            stderr.contains("stopped after") && stderr.contains("--resume"),
+            "{stderr}"
+        );
         assert!(!Path::new(&format!("/tmp/ipi_{name}")).exists());
         for pid in &clients {
             let alive = Command::new("kill")
