@@ -442,8 +442,8 @@ while True:
 
 /// A 12-step CH4 search over one launched [`TEST_CLIENT`] in `mode`
 /// (`target`: its address argument), with `potential` added to the
-/// `[potential]` table: the summary and the lines of `steps.jsonl`. The scratch directory is reused by a second call with
-/// the same `label` and another `out`.
+/// `[potential]` table, in a fresh scratch directory: the summary and the
+/// lines of `steps.jsonl`.
 fn one_client_search(
     python: &Path,
     label: &str,
@@ -451,12 +451,8 @@ fn one_client_search(
     target: &str,
     mode: &str,
     potential: &str,
-    out: &str,
 ) -> (serde_json::Value, Vec<String>) {
-    let dir = std::env::temp_dir().join(unique(label));
-    if out == "out" {
-        scratch(label);
-    }
+    let dir = scratch(label);
     let address = address.replace("{name}", &unique(label));
     std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz")).unwrap_or_else(|e| panic!("{e}"));
     std::fs::write(dir.join("client.py"), TEST_CLIENT).unwrap_or_else(|e| panic!("{e}"));
@@ -470,14 +466,14 @@ fn one_client_search(
     );
     std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
     let output = spawn_curvhop(
-        &["search", "run.toml", "--out", out, "--quiet", "--json"],
+        &["search", "run.toml", "--out", "out", "--quiet", "--json"],
         &dir,
     )
     .wait_with_output()
     .unwrap_or_else(|e| panic!("{e}"));
     let summary = json(&output);
     assert_eq!(summary["steps"], 12, "{label}: {summary}");
-    let steps = std::fs::read_to_string(dir.join(out).join("steps.jsonl"))
+    let steps = std::fs::read_to_string(dir.join("out/steps.jsonl"))
         .unwrap_or_default()
         .lines()
         .map(String::from)
@@ -496,15 +492,8 @@ fn a_hung_launched_client_is_killed_and_launched_again() {
         ("hang-unix", "unix:{name}", "{address}"),
         ("hang-tcp", "tcp:0", "{address}:{port}"),
     ] {
-        let (summary, steps) = one_client_search(
-            &python,
-            label,
-            address,
-            target,
-            "hang",
-            "timeout = 2.0\n",
-            "out",
-        );
+        let (summary, steps) =
+            one_client_search(&python, label, address, target, "hang", "timeout = 2.0\n");
         let failed: Vec<&String> = steps.iter().filter(|l| l.contains("killed")).collect();
         let engine = &summary["engine"];
         assert_eq!(engine["launched"], 2, "{label}: {engine}");
@@ -528,27 +517,26 @@ fn a_hung_launched_client_is_killed_and_launched_again() {
 fn an_error_pattern_in_a_launched_client_s_log_fails_that_evaluation() {
     let Some(python) = python() else { return };
     let warning = "SCF run NOT converged";
-    let search = |potential: &str, out: &str| {
+    let search = |label: &str, potential: &str| {
         let (summary, steps) = one_client_search(
             &python,
-            "pattern",
+            label,
             "unix:{name}",
             "{address}",
             "warn",
             potential,
-            out,
         );
         let failed: Vec<String> = steps.into_iter().filter(|l| l.contains(warning)).collect();
         (summary, failed)
     };
-    let (summary, failed) = search(&format!("error_pattern = \"{warning}\"\n"), "out");
+    let (summary, failed) = search("pattern", &format!("error_pattern = \"{warning}\"\n"));
     let engine = &summary["engine"];
     assert_eq!(engine["flagged"], 1, "{engine}");
     assert_eq!(engine["launched"], 1, "{engine}");
     assert_eq!(summary["failed_steps"], 1, "{summary}");
     assert_eq!(failed.len(), 1, "{failed:?}");
     assert!(failed[0].contains("client.log"), "{}", failed[0]);
-    let (summary, failed) = search("", "out2");
+    let (summary, failed) = search("no-pattern", "");
     assert_eq!(summary["failed_steps"], 0, "{summary}");
     assert_eq!(summary["engine"]["flagged"], 0, "{}", summary["engine"]);
     assert!(failed.is_empty(), "{failed:?}");
