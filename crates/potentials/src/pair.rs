@@ -44,8 +44,41 @@ fn lanes(values: &[f64]) -> [f64; LANES] {
     std::array::from_fn(|l| values[l])
 }
 
-/// The direct double loop with forces: energy returned, forces (eV/Å) into `forces`.
+/// The direct double loop with forces: energy returned, forces (eV/Å) into
+/// `forces`; on a CPU with AVX2 the same loop compiled for it (four lanes in
+/// one instruction instead of two, the same result to the bit).
 fn direct_with_forces<F: PairFunction>(
+    function: &F,
+    positions: &[[f64; 3]],
+    cutoff2: f64,
+    forces: &mut [[f64; 3]],
+    columns: &mut Columns,
+) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU has AVX2, the only feature the function enables.
+        return unsafe { direct_with_forces_avx2(function, positions, cutoff2, forces, columns) };
+    }
+    direct_with_forces_lanes(function, positions, cutoff2, forces, columns)
+}
+
+/// [`direct_with_forces_lanes`] compiled with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn direct_with_forces_avx2<F: PairFunction>(
+    function: &F,
+    positions: &[[f64; 3]],
+    cutoff2: f64,
+    forces: &mut [[f64; 3]],
+    columns: &mut Columns,
+) -> f64 {
+    direct_with_forces_lanes(function, positions, cutoff2, forces, columns)
+}
+
+/// The direct double loop in [`LANES`] lanes, for any instruction set.
+#[inline(always)]
+fn direct_with_forces_lanes<F: PairFunction>(
     function: &F,
     positions: &[[f64; 3]],
     cutoff2: f64,
@@ -309,4 +342,42 @@ pub(crate) fn check_parameter(
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Lennard-Jones' radial function, σ = ε = 1, no shift.
+    struct Plain;
+
+    impl PairFunction for Plain {
+        fn evaluate(&self, r2: f64) -> (f64, f64) {
+            let s6 = 1.0 / (r2 * r2 * r2);
+            (4.0 * (s6 * s6 - s6), -24.0 * (2.0 * s6 * s6 - s6) / r2)
+        }
+    }
+
+    proptest! {
+        /// The loop the CPU's instruction set selects (AVX2 where there is
+        /// one) gives the portable loop's energy and forces to the bit, with
+        /// and without a cutoff, for every remainder of n modulo the lanes.
+        #[test]
+        fn the_dispatched_loop_equals_the_portable_one_to_the_bit(
+            positions in prop::collection::vec(prop::array::uniform3(-3.0..3.0f64), 1..24),
+            cutoff in prop_oneof![Just(f64::INFINITY), 1.0..3.0f64],
+        ) {
+            let n = positions.len();
+            let (mut dispatched, mut portable) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n]);
+            let mut columns = Columns::default();
+            let cutoff2 = cutoff * cutoff;
+            let e1 = direct_with_forces(&Plain, &positions, cutoff2, &mut dispatched, &mut columns);
+            let e2 = direct_with_forces_lanes(&Plain, &positions, cutoff2, &mut portable, &mut columns);
+            prop_assert_eq!(e1.to_bits(), e2.to_bits());
+            for (a, b) in dispatched.iter().flatten().zip(portable.iter().flatten()) {
+                prop_assert_eq!(a.to_bits(), b.to_bits());
+            }
+        }
+    }
 }

@@ -14,7 +14,7 @@
 //! A pair with non-positive curvature sᵀy (uphill curvature, which would make
 //! H indefinite) also drops the memory, as does a direction that is not downhill.
 
-use super::{Objective, Point, RelaxError, RelaxOptions, dot, largest_atom_norm};
+use super::{Objective, Point, RelaxError, RelaxOptions, dot, dot_lanes, largest_atom_norm};
 
 /// How often a rejected step is shortened tenfold before the memory is dropped.
 const BACKTRACKS: usize = 5;
@@ -77,11 +77,34 @@ impl Lbfgs {
 
     /// `direction` ← −H g by the two-loop recursion.
     fn compute_direction(&mut self, gradient: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            #[allow(unsafe_code)]
+            // SAFETY: the CPU has AVX2, the only feature the function enables.
+            unsafe {
+                self.compute_direction_avx2(gradient)
+            };
+            return;
+        }
+        self.compute_direction_lanes(gradient);
+    }
+
+    /// [`Lbfgs::compute_direction_lanes`] compiled with AVX2 enabled (four
+    /// lanes per instruction instead of two, the same result to the bit).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn compute_direction_avx2(&mut self, gradient: &[f64]) {
+        self.compute_direction_lanes(gradient);
+    }
+
+    /// The two-loop recursion, for any instruction set.
+    #[inline(always)]
+    fn compute_direction_lanes(&mut self, gradient: &[f64]) {
         let q = &mut self.direction;
         q.copy_from_slice(gradient);
         for k in (0..self.stored).rev() {
             let slot = (self.oldest + k) % self.memory;
-            let a = self.rho[slot] * dot(&self.s[slot], q);
+            let a = self.rho[slot] * dot_lanes(&self.s[slot], q);
             self.coefficients[slot] = a;
             for (qi, yi) in q.iter_mut().zip(&self.y[slot]) {
                 *qi -= a * yi;
@@ -97,7 +120,7 @@ impl Lbfgs {
         q.iter_mut().for_each(|qi| *qi *= gamma);
         for k in 0..self.stored {
             let slot = (self.oldest + k) % self.memory;
-            let b = self.rho[slot] * dot(&self.y[slot], q);
+            let b = self.rho[slot] * dot_lanes(&self.y[slot], q);
             let a = self.coefficients[slot];
             for (qi, si) in q.iter_mut().zip(&self.s[slot]) {
                 *qi += (a - b) * si;
@@ -214,6 +237,44 @@ impl Lbfgs {
                 return Err(self.no_descent(objective, point, scale, longest)?);
             }
             self.forget();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The two-loop recursion the CPU's instruction set selects (AVX2
+        /// where there is one) gives the portable one's direction to the bit.
+        #[test]
+        fn the_dispatched_recursion_equals_the_portable_one_to_the_bit(
+            pairs in prop::collection::vec(
+                (prop::collection::vec(-1.0..1.0f64, 37), prop::collection::vec(-1.0..1.0f64, 37)),
+                0..8,
+            ),
+            gradient in prop::collection::vec(-1.0..1.0f64, 37),
+        ) {
+            let options = RelaxOptions { memory: 5, ..RelaxOptions::default() };
+            let mut lbfgs = Lbfgs::new(&options, gradient.len());
+            // More pairs than the memory: the ring buffer wraps.
+            for (k, (s, y)) in pairs.iter().enumerate() {
+                let slot = k % lbfgs.memory;
+                lbfgs.s[slot].clone_from(s);
+                lbfgs.y[slot].clone_from(y);
+                lbfgs.rho[slot] = 1.0 / (dot(s, y).abs() + 0.1);
+                lbfgs.yy[slot] = dot(y, y);
+            }
+            lbfgs.stored = pairs.len().min(lbfgs.memory);
+            lbfgs.oldest = pairs.len().saturating_sub(lbfgs.memory) % lbfgs.memory;
+            lbfgs.compute_direction(&gradient);
+            let dispatched = lbfgs.direction.clone();
+            lbfgs.compute_direction_lanes(&gradient);
+            for (a, b) in dispatched.iter().zip(&lbfgs.direction) {
+                prop_assert_eq!(a.to_bits(), b.to_bits());
+            }
         }
     }
 }

@@ -780,24 +780,46 @@ fn largest_atom_norm(v: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// aᵀb with four partial sums, added in a fixed order at the end: one
-/// running sum makes every addition wait for the previous one, four let the
-/// compiler use vector instructions (with the same result on any of them).
+/// Partial sums of [`dot`]: enough independent additions in flight to hide
+/// the latency of each (four cycles) on two, four or eight lanes per
+/// instruction.
+const DOT_LANES: usize = 16;
+
+/// aᵀb with [`DOT_LANES`] partial sums, added in a fixed tree at the end:
+/// one running sum makes every addition wait for the previous one; with
+/// sixteen, the two-loop recursion's forty dot products per L-BFGS step run
+/// at the arithmetic's rate, with the same result on every instruction set.
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
+    dot_lanes(a, b)
+}
+
+/// [`dot`], always inlined: the body for callers compiled for wider vectors.
+#[inline(always)]
+fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
-    let mut sums = [0.0; 4];
-    let whole = n / 4 * 4;
-    for (x, y) in a[..whole].chunks_exact(4).zip(b[..whole].chunks_exact(4)) {
-        for l in 0..4 {
+    let mut sums = [0.0; DOT_LANES];
+    let whole = n / DOT_LANES * DOT_LANES;
+    for (x, y) in a[..whole]
+        .chunks_exact(DOT_LANES)
+        .zip(b[..whole].chunks_exact(DOT_LANES))
+    {
+        for l in 0..DOT_LANES {
             sums[l] += x[l] * y[l];
         }
     }
     for (l, (x, y)) in a[whole..].iter().zip(&b[whole..]).enumerate() {
         sums[l] += x * y;
     }
-    (sums[0] + sums[1]) + (sums[2] + sums[3])
+    let mut width = DOT_LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            sums[l] += sums[l + width];
+        }
+    }
+    sums[0]
 }
 
 #[cfg(test)]
