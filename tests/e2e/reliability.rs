@@ -327,7 +327,7 @@ fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
     let checkpoint = json(&read(&out.join("checkpoint.json")));
     let done = checkpoint["steps_done"].as_u64().unwrap_or(steps);
     assert!(done < steps, "the disk did not fill; nothing was tested");
-    let committed = checkpoint["minima"].as_array().map_or(0, Vec::len);
+    let committed = checkpoint["minima_log"]["count"].as_u64().unwrap_or(0) as usize;
     let minima = curvhop_atoms::io::read_file(&out.join("minima.extxyz"))
         .unwrap_or_else(|e| panic!("minima.extxyz after the full disk: {e}"));
     // The minima file is written before the checkpoint in each commit: it

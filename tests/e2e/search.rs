@@ -66,10 +66,9 @@ fn untimed(mut value: serde_json::Value) -> serde_json::Value {
 
 /// Assert that two search directories hold the same results, timing aside.
 pub(crate) fn assert_same_outputs(a: &Path, b: &Path) {
-    assert_eq!(
-        read(&a.join("minima.extxyz")),
-        read(&b.join("minima.extxyz"))
-    );
+    for file in ["minima.extxyz", "minima.jsonl"] {
+        assert_eq!(read(&a.join(file)), read(&b.join(file)), "{file}");
+    }
     for file in ["summary.json", "checkpoint.json"] {
         assert_eq!(
             untimed(json(&read(&a.join(file)))),
@@ -162,6 +161,30 @@ fn search_writes_every_output_file() {
         "lowest first: {energies:?}"
     );
     assert_eq!(summary["unique_minima"], minima.len());
+    // The checkpoint keeps the minima in minima.jsonl, one line each in the
+    // order found, and only their visits itself.
+    let logged: Vec<serde_json::Value> =
+        read(&out.join("minima.jsonl")).lines().map(json).collect();
+    let checkpoint = json(&read(&out.join("checkpoint.json")));
+    assert_eq!(logged.len(), minima.len());
+    assert_eq!(checkpoint["minima_log"]["count"], minima.len());
+    assert!(checkpoint.get("minima").is_none());
+    for (k, line) in logged.iter().enumerate() {
+        assert_eq!(line["id"], k);
+        let int = |m: &curvhop_atoms::Structure, key: &str| match m.info.get(key) {
+            Some(curvhop_atoms::InfoValue::Int(v)) => Some(*v as u64),
+            _ => None,
+        };
+        let frame = minima
+            .iter()
+            .find(|m| int(m, "minimum") == Some(k as u64))
+            .unwrap_or_else(|| panic!("minimum {k} is not in minima.extxyz"));
+        assert_eq!(line["energy"].as_f64(), frame.energy());
+        assert_eq!(
+            checkpoint["minima_log"]["visits"][k].as_u64(),
+            int(frame, "visits")
+        );
+    }
     // A second fresh run into the same directory is refused, leaving it as it was.
     let again = curvhop(&[
         "search",
@@ -206,6 +229,100 @@ fn resume_after_a_clean_stop_gives_the_uninterrupted_outputs() {
         "--quiet",
     ]);
     assert_same_outputs(&whole, &parts);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A stopped run's checkpoint rewritten as format 1 wrote it: the minima
+/// inline (from minima.jsonl, with the checkpoint's visits), no
+/// minima_log, no minima.jsonl.
+fn rewrite_as_format_1(out: &Path) {
+    let path = out.join("checkpoint.json");
+    let mut checkpoint = json(&read(&path));
+    let log = checkpoint["minima_log"].clone();
+    let minima: Vec<serde_json::Value> = read(&out.join("minima.jsonl"))
+        .lines()
+        .take(log["count"].as_u64().unwrap_or(0) as usize)
+        .enumerate()
+        .map(|(k, line)| {
+            let mut m = json(line);
+            m["visits"] = log["visits"][k].clone();
+            m
+        })
+        .collect();
+    assert!(!minima.is_empty());
+    let map = checkpoint
+        .as_object_mut()
+        .unwrap_or_else(|| panic!("not an object"));
+    map.remove("minima_log");
+    map.insert("minima".into(), serde_json::Value::Array(minima));
+    map.insert("format".into(), 1.into());
+    if let Err(e) = std::fs::write(&path, checkpoint.to_string()) {
+        panic!("{e}");
+    }
+    if let Err(e) = std::fs::remove_file(out.join("minima.jsonl")) {
+        panic!("{e}");
+    }
+}
+
+#[test]
+fn a_checkpoint_of_format_1_with_its_minima_inline_resumes_to_the_same_outputs() {
+    let dir = scratch("format1");
+    let config = lj38_config(&dir, 16);
+    let c = config.to_str().unwrap_or("");
+    let (whole, parts) = (dir.join("whole"), dir.join("parts"));
+    let w = whole.to_str().unwrap_or("");
+    let p = parts.to_str().unwrap_or("");
+    run_ok(&["search", c, "--out", w, "--quiet"]);
+    run_ok(&["search", c, "--out", p, "--steps", "7", "--quiet"]);
+    rewrite_as_format_1(&parts);
+    run_ok(&["search", c, "--out", p, "--resume", "--quiet"]);
+    assert_same_outputs(&whole, &parts);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_damaged_minima_log_is_an_error_naming_its_line() {
+    let dir = scratch("minima-log");
+    let config = lj38_config(&dir, 6);
+    let c = config.to_str().unwrap_or("");
+    let out = dir.join("out");
+    let o = out.to_str().unwrap_or("");
+    run_ok(&["search", c, "--out", o, "--steps", "4", "--quiet"]);
+    let log = out.join("minima.jsonl");
+    let lines: Vec<String> = read(&log).lines().map(String::from).collect();
+    assert!(lines.len() >= 2, "{} minima", lines.len());
+    let cases = [
+        // Cut short: the checkpoint covers lines the file lacks.
+        (lines[..1].join("\n") + "\n", ":2: missing".to_string()),
+        // A line that is not a minimum.
+        (
+            format!("{}\n{{\"id\": 1}}\n{}\n", lines[0], lines[2..].join("\n")),
+            ":2: not a stored minimum".to_string(),
+        ),
+        // Minima out of order.
+        (
+            format!("{}\n{}\n{}\n", lines[1], lines[0], lines[2..].join("\n")),
+            ":1: minimum 1 where minimum 0 belongs".to_string(),
+        ),
+    ];
+    for (text, expected) in cases {
+        if let Err(e) = std::fs::write(&log, text.replace("\n\n", "\n")) {
+            panic!("{e}");
+        }
+        for args in [
+            vec!["search", c, "--out", o, "--resume", "--quiet"],
+            vec!["analyze", o],
+        ] {
+            let output = curvhop(&args);
+            let stderr = String::from_utf8_lossy(&output.stderr);
+            assert_eq!(output.status.code(), Some(1), "{args:?}: {stderr}");
+            assert!(
+                stderr.contains("minima.jsonl") && stderr.contains(&expected),
+                "{args:?}: expected `{expected}`: {stderr}"
+            );
+            assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        }
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

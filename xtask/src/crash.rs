@@ -17,10 +17,11 @@
 //! the checkpoint); one that leaves a write's temporary file behind
 //! (`.NAME.PID.N.tmp`) came during the write of a file.
 //!
-//! After every kill the directory is checked: the checkpoint and the minima
-//! file read, and the steps log's first `steps_done + 1` lines are the
-//! reference's (timing fields aside). At the end `minima.extxyz` must be
-//! byte-identical to the reference's and `summary.json`, `checkpoint.json`
+//! After every kill the directory is checked: the checkpoint (with its
+//! minima from `minima.jsonl`) and the minima file read, and the steps log's first `steps_done + 1` lines are the
+//! reference's (timing fields aside). At the end `minima.extxyz` and
+//! `minima.jsonl` must be byte-identical to the reference's and
+//! `summary.json`, `checkpoint.json`
 //! and every line of `steps.jsonl` equal but for the timing fields (the
 //! module docs of `search::output` list them). Any difference is an error.
 
@@ -238,6 +239,10 @@ fn check_after_kill(out: &Path, reference: &[serde_json::Value], at: f64) -> Res
         .context("checkpoint without steps_done")?;
     atoms::io::read_file(&out.join("minima.extxyz"))
         .with_context(|| format!("minima.extxyz after the kill at {at:.3} s"))?;
+    // The checkpoint's minima, from the lines of minima.jsonl it covers.
+    search::output::read_checkpoint(out)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("the checkpoint after the kill at {at:.3} s"))?;
     let lines = step_lines(out)?;
     let covered = steps_done as usize + 1;
     ensure!(
@@ -333,11 +338,11 @@ pub fn run(args: &[String]) -> Result<()> {
     )?;
 
     // The comparison.
-    let same_minima = std::fs::read(reference.join("minima.extxyz"))?
-        == std::fs::read(chain.join("minima.extxyz"))?;
     let mut differ = Vec::new();
-    if !same_minima {
-        differ.push("minima.extxyz (bytes)".to_string());
+    for file in ["minima.extxyz", "minima.jsonl"] {
+        if std::fs::read(reference.join(file))? != std::fs::read(chain.join(file))? {
+            differ.push(format!("{file} (bytes)"));
+        }
     }
     for file in ["summary.json", "checkpoint.json"] {
         if untimed(read_json(&reference.join(file))?) != untimed(read_json(&chain.join(file))?) {

@@ -363,8 +363,15 @@ pub struct Checkpoint {
     pub steps_done: u64,
     /// The walkers.
     pub walkers: Vec<WalkerState>,
-    /// The unique minima by id.
+    /// The unique minima by id (in `checkpoint.json` of format 2 left out:
+    /// they are in `minima.jsonl`, see `minima_log`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub minima: Vec<Minimum>,
+    /// Format 2: how many lines of `minima.jsonl` hold the minima, and their
+    /// visit counts (the one thing about a minimum that changes once it is
+    /// stored); `None` when `minima` holds them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub minima_log: Option<crate::output::MinimaLog>,
     /// The totals.
     pub totals: Totals,
     /// Wall seconds spent so far (a timing field).
@@ -859,18 +866,35 @@ impl<'p> Search<'p> {
 
     /// The state to continue from.
     pub fn checkpoint(&self) -> Checkpoint {
+        let minima = self
+            .store
+            .as_ref()
+            .map_or_else(Vec::new, |s| s.minima().to_vec());
+        self.checkpoint_with(minima, None)
+    }
+
+    /// [`Search::checkpoint`] with the minima left to `minima.jsonl`
+    /// (format 2): what a commit writes, in time that does not grow with
+    /// the minima's structures.
+    pub(crate) fn checkpoint_logged(&self, log: crate::output::MinimaLog) -> Checkpoint {
+        self.checkpoint_with(Vec::new(), Some(log))
+    }
+
+    fn checkpoint_with(
+        &self,
+        minima: Vec<Minimum>,
+        minima_log: Option<crate::output::MinimaLog>,
+    ) -> Checkpoint {
         Checkpoint {
-            format: 1,
+            format: if minima_log.is_some() { 2 } else { 1 },
             context: self.context.clone(),
             reference: self.reference.clone(),
             settings: self.settings.clone(),
             duplicates: self.duplicates.clone(),
             steps_done: self.steps_done,
             walkers: self.walkers.clone(),
-            minima: self
-                .store
-                .as_ref()
-                .map_or_else(Vec::new, |s| s.minima().to_vec()),
+            minima,
+            minima_log,
             totals: self.totals.clone(),
             elapsed_seconds: self.wall_seconds(),
             worker_deaths: self.worker_deaths.0,

@@ -1,14 +1,17 @@
-//! The search directory: `steps.jsonl`, `minima.extxyz`, `summary.json` and
-//! `checkpoint.json`, written by an [`Observer`].
+//! The search directory: `steps.jsonl`, `minima.jsonl`, `minima.extxyz`,
+//! `summary.json` and `checkpoint.json`, written by an [`Observer`].
 //!
-//! Every file but the steps log is replaced atomically (temporary file,
+//! Every file but the two logs is replaced atomically (temporary file,
 //! fsync, rename), so a kill at any instant leaves the previous complete
 //! version. Durability is by group commit ([`GroupCommit`]): the steps log
 //! is buffered and, every so many steps or seconds, appended and synced
-//! together with a new checkpoint (the log first, the checkpoint last). A
-//! kill loses at most the steps since the last commit; a resumed run first
-//! cuts the log back to the lines the checkpoint covers and recomputes the
-//! lost steps identically from the seed, so it never duplicates a step.
+//! together with the minima found since the last commit (appended to
+//! `minima.jsonl`) and a new checkpoint (the logs first, the checkpoint
+//! last), which holds only the minima's visit counts, so a commit's
+//! checkpoint does not grow with the minima's structures. A kill loses at
+//! most the steps since the last commit; a resumed run first cuts both logs
+//! back to the lines the checkpoint covers and recomputes the lost steps
+//! identically from the seed, so it never duplicates a step or a minimum.
 //!
 //! Timing fields, which differ between two runs of the same search:
 //! `seconds` in `steps.jsonl`, `wall_seconds` in `summary.json` and
@@ -35,6 +38,19 @@ pub const MINIMA_FILE: &str = "minima.extxyz";
 pub const SUMMARY_FILE: &str = "summary.json";
 /// The state to resume from.
 pub const CHECKPOINT_FILE: &str = "checkpoint.json";
+/// Every unique minimum as a JSON line, in the order found (the checkpoint's store).
+pub const MINIMA_LOG_FILE: &str = "minima.jsonl";
+
+/// Where a checkpoint of format 2 keeps its minima: the first `count` lines
+/// of `minima.jsonl` (minimum `k` on line `k + 1`, written with 1 visit),
+/// with each one's visits here.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct MinimaLog {
+    /// Lines of `minima.jsonl` the checkpoint covers.
+    pub count: usize,
+    /// Visits of minimum 0, 1, … (`count` values).
+    pub visits: Vec<u64>,
+}
 
 /// Why a search directory cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -63,6 +79,16 @@ pub enum OutputError {
     /// A line of the steps log is not a step record.
     #[error("{path}:{line}: not a step record: {message}")]
     StepRecord {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A line of the minima log is missing or not the minimum the checkpoint needs.
+    #[error("{path}:{line}: {message}")]
+    MinimaLog {
         /// The file.
         path: PathBuf,
         /// 1-based line.
@@ -114,14 +140,67 @@ pub(crate) fn io_error(path: &Path) -> impl Fn(io::Error) -> OutputError + '_ {
     }
 }
 
-/// Read `DIR/checkpoint.json`.
+/// Read `DIR/checkpoint.json`, with its minima from `DIR/minima.jsonl` when
+/// it keeps them there (format 2): the result holds them in `minima`, with
+/// their visits, and `minima_log` is `None`, as [`Search::checkpoint`] gives.
 pub fn read_checkpoint(directory: &Path) -> Result<Checkpoint, OutputError> {
     let path = directory.join(CHECKPOINT_FILE);
     let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
-    serde_json::from_str(&text).map_err(|e| OutputError::Checkpoint {
-        path,
-        message: e.to_string(),
-    })
+    let mut checkpoint: Checkpoint =
+        serde_json::from_str(&text).map_err(|e| OutputError::Checkpoint {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+    if let Some(log) = checkpoint.minima_log.take() {
+        if !checkpoint.minima.is_empty() || log.visits.len() != log.count {
+            return Err(OutputError::Checkpoint {
+                path,
+                message: format!(
+                    "`minima_log` covers {} minima with {} visit counts, and `minima` holds {}",
+                    log.count,
+                    log.visits.len(),
+                    checkpoint.minima.len()
+                ),
+            });
+        }
+        checkpoint.minima = read_minima_log(directory, &log)?;
+    }
+    Ok(checkpoint)
+}
+
+/// The minima of `log`: the first `log.count` lines of `DIR/minima.jsonl`
+/// with `log`'s visit counts (lines beyond belong to an interrupted commit).
+fn read_minima_log(directory: &Path, log: &MinimaLog) -> Result<Vec<Minimum>, OutputError> {
+    let path = directory.join(MINIMA_LOG_FILE);
+    let file = File::open(&path).map_err(io_error(&path))?;
+    let mut lines = BufReader::new(file).lines();
+    let mut minima = Vec::with_capacity(log.count.min(1 << 20));
+    for (k, &visits) in log.visits.iter().enumerate() {
+        let failure = |message: String| OutputError::MinimaLog {
+            path: path.clone(),
+            line: k + 1,
+            message,
+        };
+        let line = lines
+            .next()
+            .ok_or_else(|| {
+                failure(format!(
+                    "missing: the checkpoint covers {} minima, the file ends after {k}",
+                    log.count
+                ))
+            })?
+            .map_err(|e| failure(e.to_string()))?;
+        let minimum: Minimum = serde_json::from_str(&line)
+            .map_err(|e| failure(format!("not a stored minimum: {e}")))?;
+        if minimum.id != k {
+            return Err(failure(format!(
+                "minimum {} where minimum {k} belongs",
+                minimum.id
+            )));
+        }
+        minima.push(Minimum { visits, ..minimum });
+    }
+    Ok(minima)
 }
 
 /// The step records of `DIR/steps.jsonl` that `checkpoint` covers: the
@@ -162,6 +241,16 @@ pub struct GroupCommit {
 /// in memory; a resume cuts unsynced lines back like any others.
 const LOG_BUFFER_BYTES: usize = 1 << 20;
 
+/// A commit skips the rewrite of `minima.extxyz` (all minima, lowest first)
+/// when less than this many times the last rewrite's duration has passed
+/// since it: the file's writing then takes at most 1/20 of the run however
+/// many minima there are. With the default 10 s between commits that starts
+/// once a rewrite takes half a second (about 5000 minima of LJ38, 14 MB, on
+/// the disk of `BENCHMARKS.md`); below, every commit rewrites it. The
+/// checkpoint and `minima.jsonl`, what a resume reads, are in every commit;
+/// the run's end always rewrites the file.
+const MINIMA_FILE_SPACING: f64 = 20.0;
+
 /// Writes the search directory as the search goes.
 pub struct RunDirectory {
     directory: PathBuf,
@@ -169,12 +258,18 @@ pub struct RunDirectory {
     resume: bool,
     commit: GroupCommit,
     steps: Option<File>,
+    minima_log_path: PathBuf,
+    minima_log: Option<File>,
+    /// Minima in `minima.jsonl` (the first ones of the store, by id).
+    logged: usize,
     /// Step lines not yet written to the log.
     pending: Vec<u8>,
     /// Steps logged since the last commit.
     uncommitted: u64,
     last_commit: Instant,
     frames: FrameCache,
+    /// When `minima.extxyz` was last rewritten and how long that took (s).
+    minima_file_written: Option<(Instant, f64)>,
     /// Held as long as the directory is written.
     _lock: DirectoryLock,
 }
@@ -203,10 +298,14 @@ impl RunDirectory {
             resume,
             commit,
             steps: None,
+            minima_log_path: directory.join(MINIMA_LOG_FILE),
+            minima_log: None,
+            logged: 0,
             pending: Vec::with_capacity(64 * 1024),
             uncommitted: 0,
             last_commit: Instant::now(),
             frames: FrameCache::default(),
+            minima_file_written: None,
             _lock: lock,
         })
     }
@@ -216,49 +315,71 @@ impl RunDirectory {
         &self.directory
     }
 
-    /// Cut the steps log back to its first `lines` lines and open it for appending.
-    fn open_log(&mut self, lines: u64) -> Result<(), OutputError> {
-        let path = self.steps_path.clone();
+    /// Cut the steps log back to its first `lines` lines and open it for
+    /// appending; the minima log likewise to the first `minima` (or as many
+    /// complete lines as it has: the rest are appended at the next commit).
+    fn open_logs(&mut self, lines: u64, minima: usize) -> Result<(), OutputError> {
         if !self.resume {
-            let file = File::create(&path).map_err(io_error(&path))?;
+            let file = File::create(&self.steps_path).map_err(io_error(&self.steps_path))?;
             self.steps = Some(file);
+            let path = &self.minima_log_path;
+            self.minima_log = Some(File::create(path).map_err(io_error(path))?);
+            self.logged = 0;
             return Ok(());
         }
-        let file = File::open(&path).map_err(io_error(&path))?;
-        let mut reader = BufReader::new(file);
-        let mut kept: u64 = 0;
-        let mut length: u64 = 0;
-        let mut line = Vec::new();
-        while kept < lines {
-            line.clear();
-            let read = reader
-                .read_until(b'\n', &mut line)
-                .map_err(io_error(&path))?;
-            if read == 0 || line.last() != Some(&b'\n') {
-                break;
-            }
-            kept += 1;
-            length += read as u64;
-        }
+        let (file, kept) = cut_back(&self.steps_path, lines)?;
         if kept < lines {
             return Err(OutputError::ShortLog {
-                path,
+                path: self.steps_path.clone(),
                 expected: lines,
                 found: kept,
             });
         }
-        let file = OpenOptions::new()
-            .write(true)
-            .open(&path)
-            .map_err(io_error(&path))?;
-        file.set_len(length).map_err(io_error(&path))?;
-        file.sync_all().map_err(io_error(&path))?;
-        let file = OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .map_err(io_error(&path))?;
         self.steps = Some(file);
+        let path = &self.minima_log_path;
+        if !path.exists() {
+            // A checkpoint of format 1 holds its minima itself.
+            File::create(path).map_err(io_error(path))?;
+        }
+        let (file, kept) = cut_back(path, minima as u64)?;
+        self.minima_log = Some(file);
+        self.logged = kept as usize;
         Ok(())
+    }
+
+    /// Append the minima stored since the last commit to `minima.jsonl`
+    /// and sync it; their visits go into the checkpoint.
+    fn append_minima(&mut self, search: &Search<'_>) -> Result<MinimaLog, OutputError> {
+        let path = &self.minima_log_path;
+        let minima = search.store().map_or(&[][..], |s| s.minima());
+        let Some(file) = self.minima_log.as_mut() else {
+            return Err(OutputError::Io {
+                path: path.clone(),
+                error: io::Error::other("minima log not open"),
+            });
+        };
+        if self.logged < minima.len() {
+            let mut lines = Vec::new();
+            for m in &minima[self.logged..] {
+                // Written with its first visit, so the line never depends on when the commit came.
+                let first = Minimum {
+                    visits: 1,
+                    ..m.clone()
+                };
+                serde_json::to_writer(&mut lines, &first).map_err(|e| OutputError::Io {
+                    path: path.clone(),
+                    error: io::Error::other(e),
+                })?;
+                lines.push(b'\n');
+            }
+            file.write_all(&lines).map_err(io_error(path))?;
+            file.sync_data().map_err(io_error(path))?;
+            self.logged = minima.len();
+        }
+        Ok(MinimaLog {
+            count: self.logged,
+            visits: minima.iter().map(|m| m.visits).collect(),
+        })
     }
 
     /// Append the buffered step lines to the log (without syncing).
@@ -275,25 +396,74 @@ impl RunDirectory {
         Ok(())
     }
 
-    /// A group commit: the buffered steps appended and synced, then minima,
-    /// summary and checkpoint (in that order: the checkpoint last).
+    /// A group commit: the buffered steps appended and synced, the new
+    /// minima likewise, then `minima.extxyz`, summary and checkpoint (in
+    /// that order: the checkpoint last).
     pub fn write_all(&mut self, search: &Search<'_>) -> Result<(), OutputError> {
+        self.commit(search, true)
+    }
+
+    /// [`RunDirectory::write_all`], but `minima.extxyz` (which a resume
+    /// does not read) only when `always` or when the time since its last
+    /// rewrite is at least [`MINIMA_FILE_SPACING`] times that rewrite's.
+    fn commit(&mut self, search: &Search<'_>, always: bool) -> Result<(), OutputError> {
         self.write_pending()?;
         if let Some(file) = self.steps.as_ref() {
             file.sync_data().map_err(io_error(&self.steps_path))?;
         }
-        self.frames
-            .write(&self.directory.join(MINIMA_FILE), search)?;
+        let log = self.append_minima(search)?;
+        let due = self
+            .minima_file_written
+            .is_none_or(|(at, took)| at.elapsed().as_secs_f64() >= MINIMA_FILE_SPACING * took);
+        if always || due {
+            let began = Instant::now();
+            self.frames
+                .write(&self.directory.join(MINIMA_FILE), search)?;
+            self.minima_file_written = Some((began, began.elapsed().as_secs_f64()));
+        }
         let summary = serde_json::to_string_pretty(&search.summary()).unwrap_or_default() + "\n";
         let path = self.directory.join(SUMMARY_FILE);
         write_atomic(&path, summary.as_bytes()).map_err(io_error(&path))?;
-        let checkpoint = serde_json::to_string(&search.checkpoint()).unwrap_or_default() + "\n";
+        let checkpoint =
+            serde_json::to_string(&search.checkpoint_logged(log)).unwrap_or_default() + "\n";
         let path = self.directory.join(CHECKPOINT_FILE);
         write_atomic(&path, checkpoint.as_bytes()).map_err(io_error(&path))?;
         self.last_commit = Instant::now();
         self.uncommitted = 0;
         Ok(())
     }
+}
+
+/// Cut `path` back to its first `lines` complete lines (fewer if it has
+/// fewer) and open it for appending: the file and the lines kept.
+fn cut_back(path: &Path, lines: u64) -> Result<(File, u64), OutputError> {
+    let file = File::open(path).map_err(io_error(path))?;
+    let mut reader = BufReader::new(file);
+    let mut kept: u64 = 0;
+    let mut length: u64 = 0;
+    let mut line = Vec::new();
+    while kept < lines {
+        line.clear();
+        let read = reader
+            .read_until(b'\n', &mut line)
+            .map_err(io_error(path))?;
+        if read == 0 || line.last() != Some(&b'\n') {
+            break;
+        }
+        kept += 1;
+        length += read as u64;
+    }
+    let file = OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(io_error(path))?;
+    file.set_len(length).map_err(io_error(path))?;
+    file.sync_all().map_err(io_error(path))?;
+    let file = OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(io_error(path))?;
+    Ok((file, kept))
 }
 
 /// A stored minimum as the frame `minima.extxyz` shows: its structure with
@@ -402,7 +572,8 @@ impl Observer for RunDirectory {
         } else {
             0
         };
-        self.open_log(lines).map_err(boxed)
+        let minima = search.store().map_or(0, |s| s.minima().len());
+        self.open_logs(lines, minima).map_err(boxed)
     }
 
     fn step(&mut self, record: &StepRecord, _search: &Search<'_>) -> Result<(), ObserverError> {
@@ -420,7 +591,7 @@ impl Observer for RunDirectory {
             || self.uncommitted >= self.commit.steps
             || self.last_commit.elapsed().as_secs_f64() >= self.commit.seconds
         {
-            self.write_all(search).map_err(boxed)?;
+            self.commit(search, false).map_err(boxed)?;
         }
         Ok(())
     }
