@@ -301,8 +301,8 @@ fn an_unwritable_out_is_refused_before_the_first_step() {
 }
 
 /// A run on a 1 MiB tmpfs fills it: it stops with an error saying the disk
-/// is full and naming the file, the last checkpoint and the minima file are
-/// readable, and once the file system is larger `--resume` ends with the
+/// is full and naming the file, the last checkpoint, its minima and the
+/// minima file are readable, and once the file system is larger `--resume` ends with the
 /// files of a run that never ran out of space.
 #[test]
 fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
@@ -328,19 +328,31 @@ fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
     let done = checkpoint["steps_done"].as_u64().unwrap_or(steps);
     assert!(done < steps, "the disk did not fill; nothing was tested");
     let committed = checkpoint["minima_log"]["count"].as_u64().unwrap_or(0) as usize;
-    let minima = curvhop_atoms::io::read_file(&out.join("minima.extxyz"))
-        .unwrap_or_else(|e| panic!("minima.extxyz after the full disk: {e}"));
-    // The minima file is written before the checkpoint in each commit: it
-    // holds at least the checkpoint's minima, each complete.
+    // The minima log is synced before the checkpoint in each commit: it holds
+    // at least the checkpoint's minima, each a complete line.
+    let logged: Vec<serde_json::Value> = read(&out.join("minima.jsonl"))
+        .lines()
+        .take(committed)
+        .map(json)
+        .collect();
     assert!(
-        minima.len() >= committed && committed > 1,
-        "{} minima in the file, {committed} in the checkpoint",
-        minima.len()
+        logged.len() == committed && committed > 1,
+        "{} minima in minima.jsonl, {committed} in the checkpoint",
+        logged.len()
     );
     assert!(
-        minima
+        logged
             .iter()
-            .all(|m| m.energy().is_some_and(f64::is_finite))
+            .all(|m| m["energy"].as_f64().is_some_and(f64::is_finite))
+    );
+    // minima.extxyz (rewritten at most 1/20 of the time) is complete too.
+    let minima = curvhop_atoms::io::read_file(&out.join("minima.extxyz"))
+        .unwrap_or_else(|e| panic!("minima.extxyz after the full disk: {e}"));
+    assert!(
+        !minima.is_empty()
+            && minima
+                .iter()
+                .all(|m| m.energy().is_some_and(f64::is_finite))
     );
     eprintln!(
         "disk full after {done} committed steps of {steps}: {committed} minima committed, {} in minima.extxyz; {}",

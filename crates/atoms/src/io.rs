@@ -1055,6 +1055,24 @@ pub fn write_file_atomic(path: &Path, frames: &[Structure]) -> io::Result<()> {
 /// write a temporary file in the same directory, flush it to disk, rename it
 /// over `path`, then flush the directory entry.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    replace_file(path, bytes)?;
+    // Persist the rename itself; some file systems cannot sync a directory,
+    // and the data is already safe under its new name, so failure is ignored.
+    let directory = match path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() => parent,
+        _ => Path::new("."),
+    };
+    if let Ok(dir) = std::fs::File::open(directory) {
+        let _ = dir.sync_all();
+    }
+    Ok(())
+}
+
+/// [`write_atomic`] without flushing the directory entry: never seen
+/// half-written either, but after a power failure the old file may be back
+/// until the directory is synced, e.g. by a later [`write_atomic`] in it
+/// (one sync for several files).
+pub fn replace_file(path: &Path, bytes: &[u8]) -> io::Result<()> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let with_path = |error: io::Error| {
         io::Error::new(
@@ -1103,11 +1121,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
         // Best effort: the temporary file is ours and useless now.
         let _ = std::fs::remove_file(&temporary);
         return Err(with_path(error));
-    }
-    // Persist the rename itself; some file systems cannot sync a directory,
-    // and the data is already safe under its new name, so failure is ignored.
-    if let Ok(dir) = std::fs::File::open(&directory) {
-        let _ = dir.sync_all();
     }
     Ok(())
 }

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use atoms::InfoValue;
-use atoms::io::{to_extxyz_string, write_atomic, write_file_atomic};
+use atoms::io::{replace_file, to_extxyz_string, write_atomic, write_file_atomic};
 
 use crate::basin::{Checkpoint, Search, StepRecord};
 use crate::lock::{DirectoryLock, remove_stale_temporaries};
@@ -423,7 +423,9 @@ impl RunDirectory {
         }
         let summary = serde_json::to_string_pretty(&search.summary()).unwrap_or_default() + "\n";
         let path = self.directory.join(SUMMARY_FILE);
-        write_atomic(&path, summary.as_bytes()).map_err(io_error(&path))?;
+        // The checkpoint's directory sync below makes this rename (and the
+        // minima file's) durable too: one directory sync per commit.
+        replace_file(&path, summary.as_bytes()).map_err(io_error(&path))?;
         let checkpoint =
             serde_json::to_string(&search.checkpoint_logged(log)).unwrap_or_default() + "\n";
         let path = self.directory.join(CHECKPOINT_FILE);
@@ -556,7 +558,8 @@ impl FrameCache {
                 text.push_str(frame);
             }
         }
-        write_atomic(path, text.as_bytes()).map_err(io_error(path))
+        // Made durable by the commit's checkpoint write (one directory sync).
+        replace_file(path, text.as_bytes()).map_err(io_error(path))
     }
 }
 
@@ -587,8 +590,10 @@ impl Observer for RunDirectory {
     }
 
     fn round(&mut self, search: &Search<'_>) -> Result<(), ObserverError> {
-        if search.steps_done() == 0
-            || self.uncommitted >= self.commit.steps
+        // The start counts like a step: its relaxation is committed at once
+        // only when it took `seconds` (the directory was opened before it),
+        // so a run shorter than that commits once, at its end.
+        if self.uncommitted >= self.commit.steps
             || self.last_commit.elapsed().as_secs_f64() >= self.commit.seconds
         {
             self.commit(search, false).map_err(boxed)?;
