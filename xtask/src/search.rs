@@ -149,6 +149,16 @@ fn bench_dir() -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// A fresh directory `NAME-PID-K` in [`bench_dir`], K counting up, so that
+/// searches on two threads of this process never share one.
+fn scratch_dir(name: &str) -> Result<PathBuf> {
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = bench_dir()?.join(format!("{name}-{}-{k}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(dir)
+}
+
 /// What a measured search gave.
 struct Measured {
     seconds: f64,
@@ -221,8 +231,7 @@ fn lj_search_with(
         new_contacts: search::NewContacts::Reject,
         seed: 1,
     };
-    let dir = bench_dir()?.join(format!("search-scratch-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = scratch_dir("search-scratch")?;
     let began = Instant::now();
     let mut search = Search::new(
         &lj,
@@ -543,21 +552,47 @@ fn per_step_against_minima(rows: &mut Vec<Row>) -> Result<()> {
 }
 
 /// CH4/Ag(111) with the composite model (examples/ch4_ag111.toml): 1 and 2 walkers.
-fn ch4_walkers(rows: &mut Vec<Row>) -> Result<()> {
+/// Alternating runs per walker-scaling case: the machine's speed drifts
+/// between runs by more than the effect measured, so medians of several.
+const SCALING_RUNS: usize = 5;
+
+/// One search of the walker-scaling cases: `walkers` walkers, or (`None`)
+/// two independent one-walker searches at once on two threads, the
+/// machine's own ceiling for two threads of this work. Wall seconds.
+type ScalingRun<'a> = dyn Fn(Option<usize>) -> Result<f64> + 'a;
+
+/// Steps/s with 1 and 2 walkers and of two independent searches at once,
+/// medians of [`SCALING_RUNS`] alternating runs, on LJ38 and CH4/Ag(111).
+fn walker_scaling(rows: &mut Vec<Row>) -> Result<()> {
+    let lj38 = project_root().join("examples").join("lj38_random.extxyz");
+    let start = atoms::io::read_first(&lj38)?;
+    let lj = |walkers: Option<usize>| -> Result<f64> {
+        let began = Instant::now();
+        match walkers {
+            Some(w) => {
+                lj_search(&start, PELE_STEPS, PELE_FMAX, w, None)?;
+            }
+            None => std::thread::scope(|scope| -> Result<()> {
+                let other = scope.spawn(|| lj_search(&start, PELE_STEPS, PELE_FMAX, 1, None));
+                lj_search(&start, PELE_STEPS, PELE_FMAX, 1, None)?;
+                other
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("a search thread panicked"))??;
+                Ok(())
+            })?,
+        }
+        Ok(began.elapsed().as_secs_f64())
+    };
     let config_path = project_root().join("examples").join("ch4_ag111.toml");
     let config = Config::read(&config_path)?;
     let structure = atoms::io::read_first(&config.structure_path(&config_path))?;
     let potential = config.potential.build(&structure)?;
     let molecules = config.molecules(&structure)?;
-    let case = format!("CH4/Ag(111), composite model, {CH4_STEPS} steps, on disk");
-    let mut rates = Vec::new();
-    for walkers in [1, 2] {
+    let ch4_search = |walkers: usize| -> Result<()> {
         let mut config = config.clone();
         config.search.steps = CH4_STEPS;
         config.search.walkers = walkers;
-        let dir = bench_dir()?.join(format!("search-ch4-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let began = Instant::now();
+        let dir = scratch_dir("search-ch4")?;
         let mut search = config.search(
             potential.as_ref(),
             structure.clone(),
@@ -567,25 +602,78 @@ fn ch4_walkers(rows: &mut Vec<Row>) -> Result<()> {
         let mut movers = config.movers(&structure)?;
         let mut directory = RunDirectory::open(&dir, false, config.search.group_commit())?;
         search.run(&mut movers, &mut [&mut directory], &AtomicBool::new(false))?;
-        let rate = CH4_STEPS as f64 / began.elapsed().as_secs_f64();
+        drop(directory);
         let _ = std::fs::remove_dir_all(&dir);
+        Ok(())
+    };
+    let ch4 = |walkers: Option<usize>| -> Result<f64> {
+        let began = Instant::now();
+        match walkers {
+            Some(w) => ch4_search(w)?,
+            None => std::thread::scope(|scope| -> Result<()> {
+                let other = scope.spawn(|| ch4_search(1));
+                ch4_search(1)?;
+                other
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("a search thread panicked"))??;
+                Ok(())
+            })?,
+        }
+        Ok(began.elapsed().as_secs_f64())
+    };
+    let cases: [(String, u64, &ScalingRun<'_>); 2] = [
+        (
+            format!("LJ38, {PELE_STEPS} steps, fmax {PELE_FMAX}, on disk"),
+            PELE_STEPS,
+            &lj,
+        ),
+        (
+            format!("CH4/Ag(111), composite model, {CH4_STEPS} steps, on disk"),
+            CH4_STEPS,
+            &ch4,
+        ),
+    ];
+    for (case, steps, run) in cases {
+        let (mut one, mut two, mut apart) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..SCALING_RUNS {
+            one.push(run(Some(1))?);
+            two.push(run(Some(2))?);
+            apart.push(run(None)?);
+        }
+        let rate = |seconds: Vec<f64>, searches: f64| searches * steps as f64 / median(seconds);
+        let (one, two, apart) = (rate(one, 1.0), rate(two, 1.0), rate(apart, 2.0));
+        let medians = format!("median of {SCALING_RUNS} alternating runs");
         rows.push(row(
             &case,
-            format!(
-                "curvhop, {walkers} walker(s) (lowest {:.4} eV)",
-                search.summary().lowest_energy
-            ),
-            rate,
+            format!("curvhop, 1 walker ({medians})"),
+            one,
             "steps/s",
         ));
-        rates.push(rate);
+        rows.push(row(
+            &case,
+            format!("curvhop, 2 walkers ({medians})"),
+            two,
+            "steps/s",
+        ));
+        rows.push(row(
+            &case,
+            format!("two 1-walker searches at once on two threads, together ({medians})"),
+            apart,
+            "steps/s",
+        ));
+        rows.push(row(
+            &case,
+            "ratio 2 walkers / 1 walker".into(),
+            two / one,
+            "×",
+        ));
+        rows.push(row(
+            &case,
+            "ratio two searches at once / one (the machine's ceiling for two threads)".into(),
+            apart / one,
+            "×",
+        ));
     }
-    rows.push(row(
-        &case,
-        "ratio 2 walkers / 1 walker".into(),
-        rates[1] / rates[0],
-        "×",
-    ));
     Ok(())
 }
 
@@ -601,7 +689,7 @@ pub fn run() -> Result<Vec<Row>> {
     size_scan(&mut rows)?;
     energy_forces(&mut rows)?;
     per_step_against_minima(&mut rows)?;
-    ch4_walkers(&mut rows)?;
+    walker_scaling(&mut rows)?;
     rows.extend(against_ase_and_scipy()?);
     Ok(rows)
 }
