@@ -561,28 +561,32 @@ const SCALING_RUNS: usize = 5;
 /// machine's own ceiling for two threads of this work. Wall seconds.
 type ScalingRun<'a> = dyn Fn(Option<usize>) -> Result<f64> + 'a;
 
+/// Wall seconds of `search(walkers)`, or with `None` of two `search(1)` at
+/// once, on the calling thread and a new one.
+fn timed(walkers: Option<usize>, search: &(dyn Fn(usize) -> Result<()> + Sync)) -> Result<f64> {
+    let began = Instant::now();
+    match walkers {
+        Some(w) => search(w)?,
+        None => std::thread::scope(|scope| -> Result<()> {
+            let other = scope.spawn(|| search(1));
+            search(1)?;
+            other
+                .join()
+                .map_err(|_| anyhow::anyhow!("a search thread panicked"))?
+        })?,
+    }
+    Ok(began.elapsed().as_secs_f64())
+}
+
 /// Steps/s with 1 and 2 walkers and of two independent searches at once,
 /// medians of [`SCALING_RUNS`] alternating runs, on LJ38 and CH4/Ag(111).
 fn walker_scaling(rows: &mut Vec<Row>) -> Result<()> {
     let lj38 = project_root().join("examples").join("lj38_random.extxyz");
     let start = atoms::io::read_first(&lj38)?;
-    let lj = |walkers: Option<usize>| -> Result<f64> {
-        let began = Instant::now();
-        match walkers {
-            Some(w) => {
-                lj_search(&start, PELE_STEPS, PELE_FMAX, w, None)?;
-            }
-            None => std::thread::scope(|scope| -> Result<()> {
-                let other = scope.spawn(|| lj_search(&start, PELE_STEPS, PELE_FMAX, 1, None));
-                lj_search(&start, PELE_STEPS, PELE_FMAX, 1, None)?;
-                other
-                    .join()
-                    .map_err(|_| anyhow::anyhow!("a search thread panicked"))??;
-                Ok(())
-            })?,
-        }
-        Ok(began.elapsed().as_secs_f64())
+    let lj_search_of = |walkers: usize| -> Result<()> {
+        lj_search(&start, PELE_STEPS, PELE_FMAX, walkers, None).map(|_| ())
     };
+    let lj = |walkers: Option<usize>| timed(walkers, &lj_search_of);
     let config_path = project_root().join("examples").join("ch4_ag111.toml");
     let config = Config::read(&config_path)?;
     let structure = atoms::io::read_first(&config.structure_path(&config_path))?;
@@ -606,21 +610,7 @@ fn walker_scaling(rows: &mut Vec<Row>) -> Result<()> {
         let _ = std::fs::remove_dir_all(&dir);
         Ok(())
     };
-    let ch4 = |walkers: Option<usize>| -> Result<f64> {
-        let began = Instant::now();
-        match walkers {
-            Some(w) => ch4_search(w)?,
-            None => std::thread::scope(|scope| -> Result<()> {
-                let other = scope.spawn(|| ch4_search(1));
-                ch4_search(1)?;
-                other
-                    .join()
-                    .map_err(|_| anyhow::anyhow!("a search thread panicked"))??;
-                Ok(())
-            })?,
-        }
-        Ok(began.elapsed().as_secs_f64())
-    };
+    let ch4 = |walkers: Option<usize>| timed(walkers, &ch4_search);
     let cases: [(String, u64, &ScalingRun<'_>); 2] = [
         (
             format!("LJ38, {PELE_STEPS} steps, fmax {PELE_FMAX}, on disk"),
