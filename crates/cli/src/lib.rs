@@ -137,7 +137,8 @@ impl ExitStatus {
                 match error {
                     SearchError::Engine(_)
                     | SearchError::WorkerDeaths { .. }
-                    | SearchError::EngineFailures { .. } => {
+                    | SearchError::EngineFailures { .. }
+                    | SearchError::StartPanicked(_) => {
                         return ExitStatus::Engine;
                     }
                     SearchError::Start(RelaxError::Potential { error, .. }) if engine(error) => {
@@ -312,6 +313,11 @@ mod tests {
         let full = anyhow::Error::new(std::io::Error::from(std::io::ErrorKind::StorageFull))
             .context("writing out.xyz");
         assert_eq!(ExitStatus::of(&full), ExitStatus::Output);
+        let start = anyhow::Error::new(::search::SearchError::StartPanicked(
+            "injected panic".into(),
+        ))
+        .context("search");
+        assert_eq!(ExitStatus::of(&start), ExitStatus::Engine);
         let input = anyhow::anyhow!("run.toml:3: unknown key");
         assert_eq!(ExitStatus::of(&input), ExitStatus::Input);
     }

@@ -46,6 +46,11 @@ pub enum SearchError {
     /// The starting structure could not be relaxed.
     #[error("relaxing the starting structure: {0}")]
     Start(RelaxError),
+    /// Setting the search up from the start (its relaxation by the model,
+    /// its classification) panicked, with this message: there is no step
+    /// whose failure it could be ([`crate::faults`]), so the search ends.
+    #[error("relaxing the starting structure: panic: {0}")]
+    StartPanicked(String),
     /// Molecules could not be classified.
     #[error("dissociation check: {0}")]
     Classify(ClassifyError),
@@ -1084,7 +1089,10 @@ impl<'p> Search<'p> {
         }
         self.started = Instant::now();
         let first_record = if self.store.is_none() {
-            Some(self.start()?)
+            // Nothing of a start that panicked is kept: `start` sets the
+            // walkers and the store only once everything has succeeded.
+            let start = crate::faults::catch_panic(|| self.start());
+            Some(start.map_err(SearchError::StartPanicked)??)
         } else {
             None
         };

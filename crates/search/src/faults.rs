@@ -9,7 +9,9 @@
 //!   the store or the checkpoint.
 //! - A panic in a walker's step (in the model or in the search's own code)
 //!   is caught at the step boundary (`catch_panic`) and recorded the same
-//!   way, as `panic: MESSAGE`.
+//!   way, as `panic: MESSAGE`. A panic while the start is relaxed, before
+//!   any step, has no step to cost: the search ends with
+//!   [`crate::SearchError::StartPanicked`], naming it.
 //! - [`DEFAULT_MAX_ENGINE_FAILURES`] (`[search] max_engine_failures`)
 //!   consecutive steps whose model failed or that panicked stop the search
 //!   after its outputs and checkpoint are written

@@ -4,7 +4,8 @@
 //! step: the step is recorded with the reason, every other step is the
 //! undisturbed run's, nothing non-finite reaches the store or the
 //! checkpoint, and `max_engine_failures` failed steps in a row stop the
-//! search resumably. Hangs need an engine with a timeout (the xtb worker):
+//! search resumably. A panic while the start is relaxed (before any step)
+//! ends the search with an error naming it. Hangs need an engine with a timeout (the xtb worker):
 //! `tests/e2e/xtb.rs`; a real SCF failure of xtb is there too.
 
 use std::cell::Cell;
@@ -277,6 +278,32 @@ fn a_panic_in_one_walker_thread_fails_that_step_alone() {
     assert_eq!(panicked.len(), 1, "{panicked:?}");
     assert_eq!(run.checkpoint.totals.failed, 1);
     assert_finite(&run.checkpoint);
+}
+
+#[test]
+fn a_panic_while_relaxing_the_start_is_an_error_naming_it() {
+    // Relaxation 0 is the start's, made before any step or walker thread.
+    for walkers in [1, 2] {
+        let run = run(&Faulty::new(&[(0, Fault::Panic)]), None, 5, walkers, 20);
+        match &run.result {
+            Err(error @ SearchError::StartPanicked(message)) => {
+                assert_eq!(message, "injected panic in relaxation 0");
+                assert_eq!(
+                    error.to_string(),
+                    "relaxing the starting structure: panic: injected panic in relaxation 0"
+                );
+            }
+            other => panic!("{walkers} walker(s): expected StartPanicked, got {other:?}"),
+        }
+        assert!(run.seen.records.is_empty(), "no step was made");
+        assert_eq!(run.seen.finished, 0, "nothing was written");
+        assert!(run.checkpoint.minima.is_empty() && run.checkpoint.walkers.is_empty());
+    }
+    // The same fault one relaxation later costs step 1 alone: the start is
+    // the only relaxation whose panic ends the search.
+    let later = run(&Faulty::new(&[(1, Fault::Panic)]), None, 5, 1, 20);
+    assert!(later.result.is_ok(), "{:?}", later.result);
+    assert_eq!(later.checkpoint.totals.failed, 1);
 }
 
 #[test]

@@ -68,6 +68,10 @@ fn wrapped_errors_say_their_cause_once() {
             }),
             "disk full".into(),
         ),
+        (
+            Box::new(SearchError::StartPanicked("engine exploded".into())),
+            "engine exploded".into(),
+        ),
     ];
     for (error, cause) in cases {
         let printed = chain(error.as_ref());
