@@ -352,3 +352,48 @@ fn a_full_disk_stops_the_search_resumably_and_loses_no_minimum() {
     drop(mount);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run whose disk is full before its first checkpoint exists has nothing
+/// to resume: the error says so instead of sending the user to `--resume`,
+/// and once there is space the same command, run again, ends with the
+/// files of a run that never ran out of space.
+#[test]
+fn a_disk_full_before_the_first_checkpoint_says_to_run_again_not_to_resume() {
+    if !can_mount("a_disk_full_before_the_first_checkpoint_says_to_run_again_not_to_resume") {
+        return;
+    }
+    let steps = 8;
+    let (dir, config, whole) = uninterrupted("disk-full-fresh", steps);
+    let place = dir.join("tiny");
+    // Four pages: the lock file and the first commit's steps log, minima and
+    // summary take them all before its checkpoint (three pages of LJ38).
+    let mount = Tmpfs::mount(&place, "size=16k");
+    let out = place.join("out");
+    let args = [
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        out.to_str().unwrap_or(""),
+        "--quiet",
+    ];
+    let full = curvhop(&args);
+    let stderr = String::from_utf8_lossy(&full.stderr);
+    assert_eq!(full.status.code(), Some(4), "{stderr}");
+    assert!(
+        stderr.contains("no space left on device")
+            && stderr.contains(&out.display().to_string())
+            && stderr.contains("nothing to resume")
+            && !stderr.contains("--resume"),
+        "{stderr}"
+    );
+    assert!(
+        !out.join("checkpoint.json").exists(),
+        "a checkpoint was written; the disk filled too late to test this"
+    );
+    eprintln!("disk full before the first checkpoint: {}", stderr.trim());
+    mount.remount("size=64m");
+    run_ok(&args);
+    assert_same_outputs(&whole, &out);
+    drop(mount);
+    let _ = std::fs::remove_dir_all(&dir);
+}

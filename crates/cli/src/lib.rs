@@ -148,7 +148,9 @@ impl ExitStatus {
                     _ => {}
                 }
             } else if let Some(
-                OutputError::Io { .. } | OutputError::DiskFull(_) | OutputError::NotADirectory(_),
+                OutputError::Io { .. }
+                | OutputError::DiskFull { .. }
+                | OutputError::NotADirectory(_),
             ) = cause.downcast_ref::<OutputError>()
             {
                 return ExitStatus::Output;

@@ -96,17 +96,33 @@ pub enum OutputError {
     NotADirectory(PathBuf),
     /// A write failed because the file system is full.
     #[error(
-        "{0}: no space left on device; the last checkpoint is intact: free space, then continue with --resume"
+        "{path}: no space left on device; {}",
+        if *resumable {
+            "the last checkpoint is intact: free space, then continue with --resume"
+        } else {
+            "no checkpoint was written yet, so there is nothing to resume: free space, then run the search again"
+        }
     )]
-    DiskFull(PathBuf),
+    DiskFull {
+        /// The file (or directory) that could not be written.
+        path: PathBuf,
+        /// Whether the search directory holds a checkpoint to continue from
+        /// (not so when the disk filled before a new search's first commit).
+        resumable: bool,
+    },
 }
 
 /// The error for an I/O failure on `path`; a full file system is [`OutputError::DiskFull`].
 pub(crate) fn io_error(path: &Path) -> impl Fn(io::Error) -> OutputError + '_ {
     move |error| match error.kind() {
-        io::ErrorKind::StorageFull | io::ErrorKind::QuotaExceeded => {
-            OutputError::DiskFull(path.to_path_buf())
-        }
+        io::ErrorKind::StorageFull | io::ErrorKind::QuotaExceeded => OutputError::DiskFull {
+            path: path.to_path_buf(),
+            // Checkpoints are replaced atomically, so one that exists in
+            // the search directory (the one holding `path`) is whole.
+            resumable: path
+                .parent()
+                .is_some_and(|directory| directory.join(CHECKPOINT_FILE).is_file()),
+        },
         _ => OutputError::Io {
             path: path.to_path_buf(),
             error,
