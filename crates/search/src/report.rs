@@ -20,9 +20,9 @@ const DEFAULT_BOND_TOLERANCE: f64 = 0.5;
 /// Why a search directory cannot be reported on.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
-    /// The checkpoint or the steps log cannot be read.
-    #[error(transparent)]
-    Output(#[from] OutputError),
+    /// The checkpoint or the steps log cannot be read (the error names the file).
+    #[error("{0}")]
+    Output(OutputError),
     /// `summary.json` cannot be read or is not JSON.
     #[error("{path}: {message}")]
     Summary {
@@ -31,12 +31,14 @@ pub enum ReportError {
         /// What is wrong.
         message: String,
     },
-    /// The molecules of the search cannot be set up again.
-    #[error(transparent)]
-    Molecules(#[from] ClassifyError),
-    /// The slab's sites cannot be found.
-    #[error(transparent)]
-    Sites(#[from] SitesError),
+}
+
+// Wrapped errors are part of the message, not a `source()`, so a chain
+// printed with `{:#}` says each thing once (one policy in every crate).
+impl From<OutputError> for ReportError {
+    fn from(error: OutputError) -> Self {
+        ReportError::Output(error)
+    }
 }
 
 /// A search directory as written by a search (or the part a checkpoint covers).

@@ -8,6 +8,7 @@ use atoms::CellError;
 use atoms::io::ReadError;
 use curvhop_search::SearchError;
 use curvhop_search::output::OutputError;
+use curvhop_search::report::ReportError;
 use internals::InternalsError;
 use minima::classify::ClassifyError;
 use minima::store::StoreError;
@@ -67,6 +68,13 @@ fn wrapped_errors_say_their_cause_once() {
                 error: std::io::Error::other("disk full"),
             }),
             "disk full".into(),
+        ),
+        (
+            Box::new(ReportError::from(OutputError::Io {
+                path: "out/checkpoint.json".into(),
+                error: std::io::Error::other("unreadable"),
+            })),
+            "unreadable".into(),
         ),
         (
             Box::new(SearchError::StartPanicked("engine exploded".into())),
