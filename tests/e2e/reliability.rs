@@ -366,7 +366,7 @@ fn a_disk_full_before_the_first_checkpoint_says_to_run_again_not_to_resume() {
     let (dir, config, whole) = uninterrupted("disk-full-fresh", steps);
     let place = dir.join("tiny");
     // Four pages: the lock file and the first commit's steps log, minima and
-    // summary take them all before its checkpoint (three pages of LJ38).
+    // summary (each under a page) take them all, leaving none for its checkpoint.
     let mount = Tmpfs::mount(&place, "size=16k");
     let out = place.join("out");
     let args = [
