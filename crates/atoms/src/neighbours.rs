@@ -38,7 +38,26 @@ pub enum NeighbourError {
         /// How many images would be needed.
         images: usize,
     },
+    /// An atom lies more than [`MAX_CELLS_OUTSIDE`] cells outside the cell
+    /// along a periodic axis: its lattice shift cannot be counted.
+    #[error(
+        "atom {index} lies {cells:.3e} cells outside the cell along periodic axis {axis} \
+         (at most {MAX_CELLS_OUTSIDE:.0e} are supported)"
+    )]
+    FarOutside {
+        /// The atom's index.
+        index: usize,
+        /// The periodic axis.
+        axis: usize,
+        /// Its fractional coordinate along that axis, rounded down (cells).
+        cells: f64,
+    },
 }
+
+/// The farthest (in cells) an atom may lie outside the cell along a periodic
+/// axis. Lattice shifts are `i32`, and a pair's shift is the difference of
+/// two atoms' shifts plus an image's: with this bound it cannot overflow.
+pub const MAX_CELLS_OUTSIDE: f64 = 1e8;
 
 // Wrapped errors are part of the message, not a `source()`, so a chain
 // printed with `{:#}` says each thing once (one policy in every crate).
@@ -146,12 +165,20 @@ impl CellList {
             });
         }
         let mut wrapped = Vec::with_capacity(n);
-        for p in structure.positions.iter().take(n) {
+        for (index, p) in structure.positions.iter().take(n).enumerate() {
             let mut f = lattice.fractional(*p);
             let mut offset = [0i32; 3];
             for k in 0..3 {
                 if pbc[k] {
                     let floor = f[k].floor();
+                    // Also refuses NaN (from fractional coordinates that overflow).
+                    if floor.is_nan() || floor.abs() > MAX_CELLS_OUTSIDE {
+                        return Err(NeighbourError::FarOutside {
+                            index,
+                            axis: k,
+                            cells: floor,
+                        });
+                    }
                     f[k] -= floor;
                     offset[k] = floor as i32;
                     if f[k] >= 1.0 {
@@ -549,6 +576,50 @@ mod tests {
             .collect();
         let s = Structure::new(vec![47; 12], positions).with_cell(cell, [true, true, false]);
         assert_eq!(listed(&s, 6.0)?, brute_force(&s, 6.0, 4));
+        Ok(())
+    }
+
+    /// Fuzz finding (xyz target): an atom 4.6e9 cells outside a slab's cell
+    /// overflowed the i32 lattice shifts (a panic with overflow checks, wrong
+    /// pairs without). Such an atom is refused; one 10⁶ cells out still gives
+    /// the pairs of its wrapped copy.
+    #[test]
+    fn an_atom_too_many_cells_outside_is_refused() -> Result<(), NeighbourError> {
+        let cell = Cell::new([[0.784, 0.0, 0.0], [3.89, 5.01, 0.0], [0.0, 0.0, 31.1]]);
+        let slab = |x: f64| {
+            Structure::new(
+                vec![47, 47, 6],
+                vec![[0.0, 0.0, 12.0], [x, 0.0, 12.0], [0.02, 0.08, 21.7]],
+            )
+            .with_cell(cell, [true, true, false])
+        };
+        match neighbour_pairs(&slab(3590438193.0), 3.0) {
+            Err(NeighbourError::FarOutside { index, axis, cells }) => {
+                assert_eq!((index, axis), (1, 0));
+                assert!(cells > MAX_CELLS_OUTSIDE, "{cells}");
+            }
+            other => panic!("expected FarOutside, got {other:?}"),
+        }
+        for x in [-3590438193.0, 1e300] {
+            assert!(matches!(
+                neighbour_pairs(&slab(x), 3.0),
+                Err(NeighbourError::FarOutside { index: 1, .. })
+            ));
+        }
+        let distances = |x: f64| -> Result<Vec<f64>, NeighbourError> {
+            let mut d: Vec<f64> = neighbour_pairs(&slab(x), 3.0)?
+                .iter()
+                .map(|p| p.distance)
+                .collect();
+            d.sort_by(f64::total_cmp);
+            Ok(d)
+        };
+        let (near, far) = (distances(0.3)?, distances(0.784 * 1e6 + 0.3)?);
+        assert!(!near.is_empty());
+        assert_eq!(near.len(), far.len());
+        for (a, b) in near.iter().zip(&far) {
+            assert!((a - b).abs() < 1e-6, "{a} {b}");
+        }
         Ok(())
     }
 
