@@ -740,6 +740,18 @@ impl<'p> Search<'p> {
                 "the checkpoint's walkers or minima are missing".into(),
             ));
         }
+        // A step's outcome finds its walker by this number.
+        if let Some((k, w)) = checkpoint
+            .walkers
+            .iter()
+            .enumerate()
+            .find(|(k, w)| w.index != *k)
+        {
+            return Err(SearchError::Settings(format!(
+                "the checkpoint's walker {k} is numbered {}",
+                w.index
+            )));
+        }
         let comparer = Comparer::for_molecules(
             &checkpoint.minima[0].structure,
             &molecules,

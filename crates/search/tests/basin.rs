@@ -428,3 +428,35 @@ fn steps_whose_every_draw_hits_a_wall_fail_with_a_reason() -> Result<(), SearchE
     }
     Ok(())
 }
+
+/// Fuzz finding (search_dir target): a checkpoint whose only walker is
+/// numbered 1 panicked (an index out of bounds) in the first resumed step.
+/// Such a checkpoint is refused when the search is resumed.
+#[test]
+fn a_checkpoint_whose_walkers_are_misnumbered_is_refused() -> Result<(), SearchError> {
+    let potential = LennardJones::default();
+    let start = random_cluster(7, 2.5, 4);
+    for walkers in [1, 2] {
+        let settings = settings(3, walkers, 5, Acceptance::Lowest);
+        let mut search = new_search(&potential, &start, settings.clone())?;
+        search.run(&mut movers(walkers, 0.3), &mut [], &AtomicBool::new(false))?;
+        let mut checkpoint = search.checkpoint();
+        checkpoint.walkers[0].index = walkers;
+        let resumed = Search::resume(
+            &potential,
+            checkpoint,
+            curvhop_search::config::relax_defaults(),
+            Molecules::detect(&start, 0.5)?,
+            settings,
+        );
+        match resumed {
+            Err(SearchError::Settings(message)) => assert_eq!(
+                message,
+                format!("the checkpoint's walker 0 is numbered {walkers}")
+            ),
+            Err(other) => panic!("{walkers} walker(s): {other}"),
+            Ok(_) => panic!("{walkers} walker(s): a misnumbered walker was resumed"),
+        }
+    }
+    Ok(())
+}
