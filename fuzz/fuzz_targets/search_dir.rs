@@ -1,6 +1,7 @@
 //! A search directory as `--resume` and `analyze` read it:
-//! `checkpoint.json`, `steps.jsonl` and `summary.json`, given as one input
-//! whose parts are separated by NUL bytes (missing parts are empty files).
+//! `checkpoint.json`, `steps.jsonl`, `summary.json` and `minima.jsonl`,
+//! given as one input whose parts are separated by NUL bytes (missing parts
+//! are empty files).
 //!
 //! The first byte chooses the reader: even runs `curvhop analyze DIR`
 //! (`cli::analyze::run`: `search::report::SearchDirectory::read`, the
@@ -30,10 +31,11 @@ fuzz_target!(|data: &[u8]| {
     let Some((&mode, rest)) = data.split_first() else {
         return;
     };
-    let mut parts = rest.splitn(3, |&b| b == 0);
+    let mut parts = rest.splitn(4, |&b| b == 0);
     let checkpoint = parts.next().unwrap_or_default();
     let steps = parts.next().unwrap_or_default();
     let summary = parts.next().unwrap_or_default();
+    let minima = parts.next().unwrap_or_default();
 
     let scratch = curvhop_fuzz::scratch_dir();
     let dir = scratch.join("run");
@@ -45,6 +47,7 @@ fuzz_target!(|data: &[u8]| {
     write(&dir.join("checkpoint.json"), checkpoint);
     write(&dir.join("steps.jsonl"), steps);
     write(&dir.join("summary.json"), summary);
+    write(&dir.join("minima.jsonl"), minima);
 
     if mode % 2 == 0 {
         let _ = curvhop_cli::analyze::run(curvhop_cli::analyze::Args {

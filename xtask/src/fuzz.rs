@@ -199,7 +199,7 @@ fn seed_corpus(target: &str) -> Result<PathBuf> {
 }
 
 /// Seeds for the search_dir target: a two-step search of the target's own
-/// LJ3 config (`fuzz/resume`), its three files joined by NUL bytes behind a
+/// LJ3 config (`fuzz/resume`), its four files joined by NUL bytes behind a
 /// mode byte, once for analyze (0) and once for resume (1).
 fn search_dir_seeds(resume: &Path, seeds: &Path) -> Result<()> {
     let work = project_root()
@@ -229,9 +229,14 @@ fn search_dir_seeds(resume: &Path, seeds: &Path) -> Result<()> {
         bail!("the seed search of {} failed", work.display());
     }
     let mut joined = Vec::new();
-    for (i, file) in ["checkpoint.json", "steps.jsonl", "summary.json"]
-        .iter()
-        .enumerate()
+    for (i, file) in [
+        "checkpoint.json",
+        "steps.jsonl",
+        "summary.json",
+        "minima.jsonl",
+    ]
+    .iter()
+    .enumerate()
     {
         if i > 0 {
             joined.push(0);
