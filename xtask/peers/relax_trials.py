@@ -10,6 +10,10 @@ basin-hopping step does), fmax in eV/Å, codes (comma-separated: ase,geometric),
 trial files. Prints one JSON object per code and trial: evaluations,
 energy, converged, seconds.
 
+With xtb's GFN2-xTB (retinoic acid) geomeTRIC computes tblite's GFN2-xTB
+in this process through its ASE calculator instead (the same model where
+one exists in Python); ASE's BFGS keeps the worker's libxtb GFN2.
+
 geomeTRIC sees the free atoms only (the fixed ones are put back by the
 calculator): the same optimization problem, without internal coordinates
 for a frozen slab. Only its max-gradient criterion is active (the largest
@@ -23,6 +27,10 @@ import subprocess
 import sys
 import tempfile
 import time
+
+# One thread per calculation, as curvhop runs libxtb (set before tblite loads).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import ase
 import numpy as np
@@ -110,6 +118,36 @@ class Model:
         return self.worker.evaluate(self.message(positions), len(self.numbers))
 
 
+class TbliteModel(Model):
+    """tblite's GFN2-xTB in this process instead of the worker (for geomeTRIC: the
+    same model where one exists in Python, as issue 13 asks)."""
+
+    def __init__(self, atoms):
+        from tblite.ase import TBLite
+
+        super().__init__(None, atoms)
+        self.atoms = atoms.copy()
+        self.atoms.constraints = []
+        self.atoms.calc = TBLite(method="GFN2-xTB", verbosity=0)
+
+    def begin(self, positions):
+        pass
+
+    def evaluate(self, positions):
+        self.evaluations += 1
+        self.atoms.positions = np.asarray(positions, dtype=float).copy()
+        energy = float(self.atoms.get_potential_energy())
+        return energy, self.atoms.get_forces().copy()
+
+
+def tblite_method(hello):
+    """`GFN2-xTB` when the model is xtb's GFN2 (tblite computes it in Python), else None."""
+    config = json.loads(hello)["config"]
+    if config.get("kind") == "xtb" and config.get("method", "gfn2") == "gfn2":
+        return "GFN2-xTB"
+    return None
+
+
 class Full(Calculator):
     """ASE calculator on all atoms."""
 
@@ -195,10 +233,14 @@ def main():
         hello = f.read()
     worker = Worker(program, hello)
     minimum = read(minimum_path)
+    tblite = tblite_method(hello)
     for code in codes.split(","):
         for trial_path in trials:
             trial = read(trial_path)
-            model = Model(worker, trial)
+            if code == "geometric" and tblite is not None:
+                model = TbliteModel(trial)
+            else:
+                model = Model(worker, trial)
             model.begin(minimum.positions)
             start = time.perf_counter()
             with tempfile.TemporaryDirectory() as workdir:

@@ -9,7 +9,10 @@
 //! minimum as a basin-hopping step does (so xtb's GFN-FF topology is that of
 //! the intact molecule). The peers compute the model in a `curvhop worker`
 //! process (`xtask/peers/relax_trials.py`), so every code sees the same
-//! energies and forces; their wall time includes the pipe and Python.
+//! energies and forces; their wall time includes the pipe and Python. With
+//! GFN2-xTB (retinoic acid) geomeTRIC computes tblite's GFN2-xTB in Python
+//! instead (the same model where one exists in Python, as issue 13 asks),
+//! and ASE's BFGS is not run.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -40,6 +43,8 @@ struct System {
     model: serde_json::Value,
     /// `curvhop move` arguments after the file.
     moves: &'static [&'static str],
+    /// The peer codes that relax the trials (`xtask/peers/relax_trials.py`).
+    peers: &'static str,
 }
 
 fn systems() -> Vec<System> {
@@ -66,6 +71,7 @@ fn systems() -> Vec<System> {
             structure: "examples/retinoic_acid.extxyz",
             model: json!({"kind": "valence"}),
             moves: dic,
+            peers: "ase,geometric",
         },
         System {
             name: "retinoic acid, xtb GFN-FF; constrained DIC 25 %, dr 2.5",
@@ -73,6 +79,19 @@ fn systems() -> Vec<System> {
             structure: "examples/retinoic_acid.extxyz",
             model: json!({"kind": "xtb", "method": "gfnff"}),
             moves: dic,
+            peers: "ase,geometric",
+        },
+        System {
+            name: "retinoic acid, xtb GFN2-xTB; constrained DIC 25 %, dr 2.5",
+            stem: "ra_gfn2",
+            structure: "examples/retinoic_acid.extxyz",
+            model: json!({"kind": "xtb", "method": "gfn2"}),
+            moves: dic,
+            // geomeTRIC on tblite's GFN2-xTB (the peer computes it in Python).
+            // ASE's BFGS is left out here: on every other system it needs
+            // the evaluations curvhop's BFGS needs (the same algorithm), and
+            // with GFN2's ~0.1 s gradients it would add minutes to the run.
+            peers: "geometric",
         },
         System {
             name: "β-acid/Au(111), composite; constrained CDIC 25 %, dr 1.5",
@@ -91,6 +110,7 @@ fn systems() -> Vec<System> {
                 "--constrain",
                 "stretches",
             ],
+            peers: "ase,geometric",
         },
         System {
             name: "CH4/Ag(111), composite; constrained CDIC 25 %, dr 1.25",
@@ -109,6 +129,7 @@ fn systems() -> Vec<System> {
                 "--constrain",
                 "stretches",
             ],
+            peers: "ase,geometric",
         },
     ]
 }
@@ -185,13 +206,14 @@ fn peers(
     hello: &Path,
     minimum: &Path,
     trials: &[PathBuf],
+    codes: &str,
 ) -> Result<Vec<(String, Option<Outcome>)>> {
     let mut args: Vec<String> = vec![
         curvhop.display().to_string(),
         hello.display().to_string(),
         minimum.display().to_string(),
         FMAX.to_string(),
-        "ase,geometric".into(),
+        codes.into(),
     ];
     args.extend(trials.iter().map(|t| t.display().to_string()));
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -295,7 +317,7 @@ pub fn run() -> Result<Vec<Row>> {
         let peer_outcomes = if options.no_peers {
             Vec::new()
         } else {
-            peers(&curvhop, &hello, &minimum_path, &trials)?
+            peers(&curvhop, &hello, &minimum_path, &trials, system.peers)?
         };
         for (code, outcome) in peer_outcomes {
             match results.iter_mut().find(|(c, _)| *c == code) {

@@ -30,6 +30,21 @@
 //! bonds: with it the free Ag atoms of CH4/Ag(111) crept, and the
 //! relaxations needed 1.7× the gradient evaluations).
 //!
+//! **Hessian.** Every step the Hessian is made anew: the model Hessian at
+//! the current structure (Schlegel's stretch curvatures follow the bond
+//! lengths) with the BFGS updates of all accepted steps so far replayed in
+//! order, rather than one dense BFGS matrix updated from the model at the
+//! start. A basin-hopping trial begins with stretched and compressed bonds;
+//! a model frozen there keeps their curvatures for the whole relaxation.
+//! When the coordinates are rebuilt, the steps and gradient changes are
+//! carried into the new coordinates (a step s by its Cartesian image,
+//! B̃_new B̃_old⁻¹ s; a gradient change y by Mᵀ y, M = B̃_old B̃_new⁻¹) and
+//! replayed onto the new coordinates' model Hessian. Measured on the trials
+//! of `cargo xtask bench relax` (BENCHMARKS.md): mean gradient evaluations
+//! with GFN-FF 32.0 → 20.0, valence 72.4 → 63.3, β-acid/Au(111) 40.9 →
+//! 39.5, CH4/Ag(111) 30.0 → 30.0. After `HISTORY` steps the Hessian so far
+//! becomes the fixed base of the following updates.
+//!
 //! **Step.** g_q = (B̃ᵀ)⁻¹ g_x (B̃⁻¹ by LU: B̃ is square); Newton step in q
 //! (by Cholesky when the Hessian is positive definite and the step within
 //! the trust radius, as it mostly is; otherwise from the eigen-decomposition
@@ -39,11 +54,12 @@
 //! back-transformed iteratively (`dic`). The energy change against the
 //! quadratic prediction sets the trust radius (geomeTRIC's rule: grow by √2
 //! above 0.75, halve below 0.25, reject below −1 while the trust radius is
-//! above its minimum) and the BFGS update works on the coordinate
-//! displacement and gradient change.
+//! above its minimum) and the BFGS updates work on the coordinate
+//! displacements and gradient changes.
 //!
-//! **Robustness.** The coordinates are rebuilt (the Hessian carried over
-//! as (B̃ B̃′⁻¹)ᵀ H (B̃ B̃′⁻¹)) when the covalent bonds change, when B̃ turns
+//! **Robustness.** The coordinates are rebuilt (the history carried over,
+//! see above; where B̃ is singular in one of the two sets, the Hessian by
+//! congruence (B̃ B̃′⁻¹)ᵀ H (B̃ B̃′⁻¹) and the history restarted) when the covalent bonds change, when B̃ turns
 //! singular, or when a back-transformation fails; when the rebuilt
 //! coordinates fail too, the step is taken as its first-order Cartesian
 //! image instead of stopping.
@@ -72,6 +88,11 @@ const RIGID_CURVATURE: f64 = 0.05 * HARTREE / (BOHR * BOHR);
 const MODEL_SCALE: f64 = 0.7;
 /// Smallest |eigenvalue| of the Hessian used in a step (eV per coordinate unit²).
 const CURVATURE_FLOOR: f64 = 1e-3;
+/// Steps whose BFGS updates are replayed onto the model Hessian; beyond
+/// them the Hessian so far becomes the fixed base of the next ones (more
+/// than any relaxation of `cargo xtask bench relax` takes; it bounds the
+/// work per step of very long relaxations).
+const HISTORY: usize = 200;
 
 /// `true` for elements that form covalent molecules (non-metals and metalloids without the noble gases).
 fn molecular_element(number: u8) -> bool {
@@ -299,6 +320,13 @@ struct State {
     inverse: Mat<f64>,
     /// Gradient in the coordinates (eV per Å or rad).
     gradient: Vec<f64>,
+    /// The accepted steps (coordinate step, gradient change) in the current
+    /// coordinates, oldest first: the Hessian is the model Hessian at the
+    /// current structure with their BFGS updates replayed.
+    history: Vec<(Vec<f64>, Vec<f64>)>,
+    /// The Hessian the history is replayed onto once it has been folded
+    /// (after `HISTORY` steps); `None`: the model Hessian at the current structure.
+    base: Option<Mat<f64>>,
 }
 
 /// y = A x for a dense matrix and a slice.
@@ -345,6 +373,8 @@ impl State {
             hessian,
             inverse,
             gradient,
+            history: Vec::new(),
+            base: None,
         })
     }
 
@@ -383,17 +413,59 @@ impl State {
         let coordinates = Coordinates::build(&self.structure, dic_options)?;
         let (coordinates, inverse) =
             Self::invertible(coordinates, &self.structure, free, dic_options)?;
-        // dq_old = B̃_old B̃_new⁻¹ dq_new, so H_new = Mᵀ H_old M with M = B̃_old B̃_new⁻¹.
-        let hessian = match old_b {
-            Ok(b) if b.ncols() == inverse.nrows() => {
-                let m = &b * &inverse;
-                m.transpose() * &self.hessian * &m
+        let new_b = coordinates.free_b(&self.structure, free);
+        match (old_b, new_b) {
+            (Ok(old_b), Ok(new_b))
+                if old_b.ncols() == inverse.nrows() && new_b.nrows() == inverse.ncols() =>
+            {
+                // The history in the new coordinates: a step's Cartesian image
+                // B̃_old⁻¹ s taken by B̃_new, a gradient change by Mᵀ with
+                // M = B̃_old B̃_new⁻¹ (as dq_old = M dq_new); then the model
+                // Hessian of the new coordinates with the updates replayed.
+                let m = &old_b * &inverse;
+                self.base = self.base.take().map(|b| m.transpose() * &b * &m);
+                let history = self
+                    .history
+                    .iter()
+                    .map(|(s, y)| (mul(&new_b, &mul(&self.inverse, s)), mul_transposed(&m, y)))
+                    .collect();
+                self.history = history;
+                self.coordinates = coordinates;
+                self.inverse = inverse;
+                self.refresh()?;
             }
-            _ => model_hessian(&coordinates.system, &self.structure)?,
+            (old_b, _) => {
+                // Without B̃ in both coordinate sets the history cannot be
+                // carried over: the Hessian by congruence (H_new = Mᵀ H_old M)
+                // where B̃_old exists, else the model's; the history restarts.
+                let hessian = match old_b {
+                    Ok(b) if b.ncols() == inverse.nrows() => {
+                        let m = &b * &inverse;
+                        m.transpose() * &self.hessian * &m
+                    }
+                    _ => model_hessian(&coordinates.system, &self.structure)?,
+                };
+                self.history.clear();
+                self.base = None;
+                self.coordinates = coordinates;
+                self.inverse = inverse;
+                self.hessian = hessian;
+            }
+        }
+        self.gradient = mul_transposed(&self.inverse, gx);
+        Ok(())
+    }
+
+    /// The Hessian anew: the model Hessian at the current structure with
+    /// the BFGS updates of the history replayed in order.
+    fn refresh(&mut self) -> Result<(), DicError> {
+        let mut hessian = match &self.base {
+            Some(base) => base.clone(),
+            None => model_hessian(&self.coordinates.system, &self.structure)?,
         };
-        self.gradient = mul_transposed(&inverse, gx);
-        self.coordinates = coordinates;
-        self.inverse = inverse;
+        for (s, y) in &self.history {
+            bfgs_update(&mut hessian, s, y);
+        }
         self.hessian = hessian;
         Ok(())
     }
@@ -502,13 +574,18 @@ impl State {
                     .zip(&self.gradient)
                     .map(|(a, b)| a - b)
                     .collect();
-                bfgs_update(&mut self.hessian, s, &y);
+                if self.history.len() == HISTORY {
+                    self.base = Some(self.hessian.clone());
+                    self.history.clear();
+                }
+                self.history.push((s.to_vec(), y));
                 self.inverse = inverse;
                 self.gradient = gradient;
                 if self.coordinates.bonds_changed(&self.structure, dic_options) {
-                    self.rebuild(free, gx, dic_options)?;
+                    self.rebuild(free, gx, dic_options)
+                } else {
+                    self.refresh()
                 }
-                Ok(())
             }
             // B̃ turned singular: the coordinates no longer describe the structure.
             Err(_) => self.rebuild(free, gx, dic_options),
@@ -612,6 +689,8 @@ impl Internal {
                 state
                     .rebuild(&free, &point.gradient, &self.dic)
                     .map_err(coordinates_error(step_index))?;
+                state.history.clear();
+                state.base = None;
                 state.hessian = model_hessian(&state.coordinates.system, &state.structure)
                     .map_err(coordinates_error(step_index))?;
                 if rebuilt {
