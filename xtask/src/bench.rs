@@ -181,13 +181,17 @@ pub fn curvhop_program() -> Result<PathBuf> {
 /// The Python of the peers' virtualenv (`target/peers-venv`), created and
 /// filled with ASE, scipy, geomeTRIC and pele from PyPI on first use.
 pub fn peer_python() -> Result<PathBuf> {
+    // An existing environment with the peers installed (e.g. another worktree's).
+    if let Some(python) = std::env::var_os("CURVHOP_PYTHON") {
+        return Ok(PathBuf::from(python));
+    }
     let venv = project_root().join("target").join("peers-venv");
     let python = venv.join("bin").join("python");
     if !python.exists() {
         run_checked(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
     }
     let probe = Command::new(&python)
-        .args(["-c", "import ase, scipy, geometric, pele"])
+        .args(["-c", "import ase, scipy, geometric, pele, tblite"])
         .output()?;
     if !probe.status.success() {
         run_checked(Command::new(&python).args([
@@ -199,6 +203,7 @@ pub fn peer_python() -> Result<PathBuf> {
             "scipy",
             "geometric",
             "pele",
+            "tblite",
         ]))?;
     }
     Ok(python)
