@@ -179,7 +179,8 @@ pub fn curvhop_program() -> Result<PathBuf> {
 }
 
 /// The Python of the peers' virtualenv (`target/peers-venv`), created and
-/// filled with ASE, scipy, geomeTRIC and pele from PyPI on first use.
+/// filled with ASE, scipy, geomeTRIC, pele and tblite from PyPI on first
+/// use, or the one `CURVHOP_PYTHON` names (used as it is).
 pub fn peer_python() -> Result<PathBuf> {
     // An existing environment with the peers installed (e.g. another worktree's).
     if let Some(python) = std::env::var_os("CURVHOP_PYTHON") {
