@@ -370,7 +370,7 @@ pub fn run(args: &[String]) -> Result<()> {
         );
     }
     println!(
-        "identical: minima.extxyz byte for byte; summary.json, checkpoint.json and steps.jsonl but for {}",
+        "identical: minima.extxyz and minima.jsonl byte for byte; summary.json, checkpoint.json and steps.jsonl but for {}",
         TIMING_FIELDS.join(", ")
     );
     Ok(())
