@@ -393,6 +393,47 @@ pub struct Checkpoint {
     pub engine_failures: u32,
 }
 
+/// Refuse a checkpoint whose structures are not usable as they are: each
+/// one (the reference, the walkers', the minima's) must be valid and have
+/// the reference's atoms, and the walkers' minimum ids must be stored ones.
+fn check_structures(checkpoint: &Checkpoint) -> Result<(), SearchError> {
+    let atoms = &checkpoint.reference.numbers;
+    let named = std::iter::once(("reference structure".to_string(), &checkpoint.reference))
+        .chain(
+            checkpoint
+                .walkers
+                .iter()
+                .map(|w| (format!("walker {}'s structure", w.index), &w.current)),
+        )
+        .chain(
+            checkpoint
+                .minima
+                .iter()
+                .enumerate()
+                .map(|(k, m)| (format!("minimum {k}"), &m.structure)),
+        );
+    for (what, structure) in named {
+        structure
+            .validate()
+            .map_err(|e| SearchError::Settings(format!("the checkpoint's {what}: {e}")))?;
+        if &structure.numbers != atoms {
+            return Err(SearchError::Settings(format!(
+                "the checkpoint's {what} has other atoms than its reference"
+            )));
+        }
+    }
+    let stored = checkpoint.minima.len();
+    for w in &checkpoint.walkers {
+        if w.current_id >= stored || w.lowest_id >= stored {
+            return Err(SearchError::Settings(format!(
+                "the checkpoint's walker {} is at minimum {} (lowest {}) of {stored} stored",
+                w.index, w.current_id, w.lowest_id
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// What the parallel part of a step hands to the merge.
 struct Outcome {
     walker: usize,
@@ -759,6 +800,7 @@ impl<'p> Search<'p> {
                 w.index
             )));
         }
+        check_structures(&checkpoint)?;
         let comparer = Comparer::for_molecules(
             &checkpoint.minima[0].structure,
             &molecules,

@@ -460,3 +460,55 @@ fn a_checkpoint_whose_walkers_are_misnumbered_is_refused() -> Result<(), SearchE
     }
     Ok(())
 }
+
+/// Regression test of a search_dir fuzz finding: a stored minimum with
+/// fewer positions than atoms (edited in minima.jsonl) panicked with an
+/// index out of bounds in the store's fingerprint on `--resume`. Each such
+/// damage is now refused by name.
+#[test]
+fn a_checkpoint_with_unusable_structures_is_refused() -> Result<(), SearchError> {
+    let potential = LennardJones::default();
+    let start = random_cluster(7, 2.5, 4);
+    let settings = settings(3, 1, 5, Acceptance::Lowest);
+    let mut search = new_search(&potential, &start, settings.clone())?;
+    search.run(&mut movers(1, 0.3), &mut [], &AtomicBool::new(false))?;
+    let damages: [(&str, fn(&mut Checkpoint)); 5] = [
+        ("the checkpoint's minimum 0: ", |c| {
+            c.minima[0].structure.positions.pop();
+        }),
+        ("the checkpoint's walker 0's structure: ", |c| {
+            c.walkers[0].current.positions[1][0] = f64::NAN;
+        }),
+        (
+            "the checkpoint's minimum 0 has other atoms than its reference",
+            |c| {
+                c.minima[0].structure.numbers[0] = 1;
+            },
+        ),
+        ("the checkpoint's walker 0 is at minimum 99", |c| {
+            c.walkers[0].current_id = 99;
+        }),
+        ("the checkpoint's reference structure: ", |c| {
+            c.reference.tags.clear();
+        }),
+    ];
+    for (expected, damage) in damages {
+        let mut checkpoint = search.checkpoint();
+        damage(&mut checkpoint);
+        let resumed = Search::resume(
+            &potential,
+            checkpoint,
+            curvhop_search::config::relax_defaults(),
+            Molecules::detect(&start, 0.5)?,
+            settings.clone(),
+        );
+        match resumed {
+            Err(SearchError::Settings(message)) => {
+                assert!(message.starts_with(expected), "{expected}: {message}")
+            }
+            Err(other) => panic!("{expected}: {other}"),
+            Ok(_) => panic!("{expected}: resumed"),
+        }
+    }
+    Ok(())
+}
