@@ -461,6 +461,9 @@ fn a_checkpoint_whose_walkers_are_misnumbered_is_refused() -> Result<(), SearchE
     Ok(())
 }
 
+/// What a damaged checkpoint's error starts with, and the damage.
+type Damage = (&'static str, fn(&mut Checkpoint));
+
 /// Regression test of a search_dir fuzz finding: a stored minimum with
 /// fewer positions than atoms (edited in minima.jsonl) panicked with an
 /// index out of bounds in the store's fingerprint on `--resume`. Each such
@@ -472,7 +475,7 @@ fn a_checkpoint_with_unusable_structures_is_refused() -> Result<(), SearchError>
     let settings = settings(3, 1, 5, Acceptance::Lowest);
     let mut search = new_search(&potential, &start, settings.clone())?;
     search.run(&mut movers(1, 0.3), &mut [], &AtomicBool::new(false))?;
-    let damages: [(&str, fn(&mut Checkpoint)); 5] = [
+    let damages: [Damage; 5] = [
         ("the checkpoint's minimum 0: ", |c| {
             c.minima[0].structure.positions.pop();
         }),
