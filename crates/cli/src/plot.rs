@@ -94,8 +94,14 @@ impl Svg {
     }
 }
 
-/// "Nice" tick values covering [low, high].
+/// At most this many ticks on an axis (the steps chosen give at most 7).
+const MAX_TICKS: usize = 12;
+
+/// "Nice" tick values covering [low, high]; none for a non-finite range.
 pub fn ticks(low: f64, high: f64) -> Vec<f64> {
+    if !(low.is_finite() && high.is_finite()) {
+        return Vec::new();
+    }
     let span = (high - low).abs().max(1e-12);
     let raw = span / 5.0;
     let magnitude = 10f64.powf(raw.log10().floor());
@@ -104,11 +110,19 @@ pub fn ticks(low: f64, high: f64) -> Vec<f64> {
         .map(|m| m * magnitude)
         .find(|s| span / s <= 6.0)
         .unwrap_or(10.0 * magnitude);
-    let mut t = (low / step).ceil() * step;
-    let mut out = Vec::new();
-    while t <= high + 1e-9 * span {
-        out.push(if t.abs() < 1e-12 * span { 0.0 } else { t });
-        t += step;
+    let first = (low / step).ceil() * step;
+    let mut out: Vec<f64> = Vec::new();
+    // Counted, not added up: far from zero a step can be below the rounding
+    // of the values (all ticks the same number), which must still end.
+    for k in 0..MAX_TICKS {
+        let t = first + k as f64 * step;
+        if t > high + 1e-9 * span {
+            break;
+        }
+        let t = if t.abs() < 1e-12 * span { 0.0 } else { t };
+        if out.last() != Some(&t) {
+            out.push(t);
+        }
     }
     out
 }
@@ -193,5 +207,22 @@ pub fn format_tick(t: f64) -> String {
     } else {
         let s = format!("{t:.3}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_nice_and_bounded_far_from_zero() {
+        assert_eq!(ticks(0.0, 10.0), vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+        // Regression test of a search_dir fuzz finding: energies near 1e20
+        // with a span of 1 made the added-up ticks stand still and grow
+        // without bound (out of memory in `analyze`).
+        let far = ticks(1e20, 1e20 + 1.0);
+        assert!(!far.is_empty() && far.len() <= MAX_TICKS, "{far:?}");
+        assert!(ticks(f64::NAN, 1.0).is_empty());
+        assert!(ticks(0.0, f64::INFINITY).is_empty());
     }
 }
