@@ -393,10 +393,22 @@ pub struct Checkpoint {
     pub engine_failures: u32,
 }
 
-/// Refuse a checkpoint whose structures are not usable as they are: each
-/// one (the reference, the walkers', the minima's) must be valid and have
-/// the reference's atoms, and the walkers' minimum ids must be stored ones.
-fn check_structures(checkpoint: &Checkpoint) -> Result<(), SearchError> {
+/// Refuse a checkpoint whose walkers or structures are not usable as they
+/// are: the walkers numbered 0, 1, … in order (a step's outcome finds its
+/// walker by this number) and at stored minima, and each structure (the
+/// reference, the walkers', the minima's) valid, with the reference's atoms.
+fn check_walkers_and_structures(checkpoint: &Checkpoint) -> Result<(), SearchError> {
+    if let Some((k, w)) = checkpoint
+        .walkers
+        .iter()
+        .enumerate()
+        .find(|(k, w)| w.index != *k)
+    {
+        return Err(SearchError::Settings(format!(
+            "the checkpoint's walker {k} is numbered {}",
+            w.index
+        )));
+    }
     let atoms = &checkpoint.reference.numbers;
     let named = std::iter::once(("reference structure".to_string(), &checkpoint.reference))
         .chain(
@@ -788,19 +800,7 @@ impl<'p> Search<'p> {
                 "the checkpoint's walkers or minima are missing".into(),
             ));
         }
-        // A step's outcome finds its walker by this number.
-        if let Some((k, w)) = checkpoint
-            .walkers
-            .iter()
-            .enumerate()
-            .find(|(k, w)| w.index != *k)
-        {
-            return Err(SearchError::Settings(format!(
-                "the checkpoint's walker {k} is numbered {}",
-                w.index
-            )));
-        }
-        check_structures(&checkpoint)?;
+        check_walkers_and_structures(&checkpoint)?;
         let comparer = Comparer::for_molecules(
             &checkpoint.minima[0].structure,
             &molecules,
