@@ -157,6 +157,57 @@ fn atoms_far_outside_the_cell_give_the_results_of_the_wrapped_structure() {
 }
 
 #[test]
+fn an_atom_far_above_a_slab_ends_every_command_and_a_search() {
+    // A hydrogen 10¹² Å above CH4's slab (along the open axis): the
+    // minimum-image search once bounded its shifts by the whole length and
+    // the search's duplicate check never returned.
+    let dir = scratch("above");
+    let text = match std::fs::read_to_string(data("ch4_ag111_2x2x4.extxyz")) {
+        Ok(text) => text,
+        Err(error) => panic!("{error}"),
+    };
+    let lines: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(k, line)| {
+            // Line 21 is the last hydrogen: species x y z mask tag.
+            if k == 20 {
+                let mut fields: Vec<&str> = line.split_whitespace().collect();
+                fields[3] = "1e12";
+                fields.join(" ")
+            } else {
+                line.to_string()
+            }
+        })
+        .collect();
+    let file = write(&dir.join("above.extxyz"), &(lines.join("\n") + "\n"));
+    let out = dir.join("moved.xyz").to_string_lossy().into_owned();
+    for args in commands(&file, &out) {
+        let (code, stderr) = run(&args);
+        assert!(
+            code == Some(0) || code == Some(1),
+            "curvhop {args:?}: {stderr}"
+        );
+    }
+    let config = write(
+        &dir.join("search.toml"),
+        &format!(
+            "structure = {file:?}\nseed = 1\n\
+             [potential]\nkind = \"composite\"\n\
+             [[potential.parts]]\natoms = \"tag:0\"\nkind = \"valence\"\n\
+             [[potential.parts]]\natoms = \"element:Ag\"\nkind = \"emt\"\n\
+             [potential.coupling]\nkind = \"lj\"\n\
+             [search]\nsteps = 3\nmolecules = [\"tag:0\"]\n\
+             [relax]\nfmax = 0.025\n\
+             [moves]\ncoords = \"cartesian\"\nstep_width = 0.4\n"
+        ),
+    );
+    let run_dir = dir.join("run").to_string_lossy().into_owned();
+    succeeds(&["search", &config, "--out", &run_dir, "--quiet"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_single_atom_and_all_atoms_fixed() {
     let dir = scratch("few");
     let out = dir.join("moved.xyz").to_string_lossy().into_owned();

@@ -12,6 +12,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::vector::{cross, dot, norm};
 
+/// The longest displacement, in cells along a periodic axis, whose minimum
+/// image [`Lattice::minimum_image`] finds: shifts are `i32`, and this leaves
+/// room for the searched shifts on top.
+pub const MAX_SHIFT_CELLS: f64 = 1_073_741_824.0;
+
+/// The most candidate shifts [`Lattice::minimum_image`] tries for one
+/// displacement (about a second): ±232 cells on each of three periodic axes,
+/// ±5000 on two. Only nearly singular cells need more; there the search
+/// stops at this budget instead of running for days.
+const MAX_CANDIDATES: f64 = 1e8;
+
 /// A cell that cannot be used as asked.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum CellError {
@@ -386,6 +397,24 @@ impl Lattice {
         v
     }
 
+    /// The orthogonal projection (Å) of `d` onto the span of the periodic
+    /// lattice vectors: `d` itself when all three axes are periodic.
+    fn periodic_part(&self, d: [f64; 3]) -> [f64; 3] {
+        let periodic = self.periodic_vectors();
+        match periodic.as_slice() {
+            [a] => {
+                let t = dot(*a, d) / dot(*a, *a);
+                a.map(|x| t * x)
+            }
+            [a, b] => {
+                let normal = cross(*a, *b);
+                let t = dot(normal, d) / dot(normal, normal);
+                std::array::from_fn(|x| d[x] - t * normal[x])
+            }
+            _ => d,
+        }
+    }
+
     /// The shortest image d + Σ n_k a_k of displacement `d` (Å) over integer
     /// shifts n on the periodic axes, and that shift n.
     ///
@@ -396,44 +425,73 @@ impl Lattice {
     /// |m_k| ≤ |s| / h_k + ½, and exactly those shifts are searched. When
     /// |s| < ½ min h_k (the common case) the bound is zero and nothing is
     /// searched. Ties within 1e-12 of the squared length keep the rounded image.
+    ///
+    /// A component along an open axis (a slab's normal) cannot be shifted
+    /// away, so the bound uses only the part of s in the plane (or line) of
+    /// the periodic vectors, P s: the out-of-plane part of every image is the
+    /// same, so |v| ≤ |s| gives |P v| ≤ |P s| and |m_k| ≤ 2 |P s| / h_k.
+    /// The smaller of the two bounds is searched, so an atom far above a slab
+    /// costs no more than one near it.
+    ///
+    /// Two limits keep every call finite; beyond them the image returned is
+    /// the shortest found, not certainly the shortest. Shifts are `i32`: a
+    /// displacement more than [`MAX_SHIFT_CELLS`] cells long along a periodic
+    /// axis gets the saturated rounded shift and no search (the neighbour
+    /// search refuses such positions first). And at most 10⁸ shifts are
+    /// tried (±232 cells per axis with three periodic axes), which only a
+    /// nearly singular cell needs.
     pub fn minimum_image(&self, d: [f64; 3]) -> ([f64; 3], [i32; 3]) {
         let f = self.fractional(d);
         let mut base = [0i32; 3];
+        let mut saturated = false;
         for k in 0..3 {
             if self.pbc[k] {
-                base[k] = -(f[k].round() as i32);
+                let shift = -f[k].round();
+                // NaN too: no search can make such a displacement short.
+                saturated |= shift.is_nan() || shift.abs() > MAX_SHIFT_CELLS;
+                base[k] = shift.clamp(-MAX_SHIFT_CELLS, MAX_SHIFT_CELLS) as i32;
             }
         }
         let start = self.shifted(d, base);
         let start2 = dot(start, start);
-        if start2 < self.half_spacing * self.half_spacing {
+        if saturated || start2 < self.half_spacing * self.half_spacing {
             return (start, base);
         }
+        // Every image has the same part off the periodic plane, so images
+        // are compared by their in-plane parts: a long out-of-plane part
+        // would otherwise swamp their differences in rounding.
+        let plane = self.periodic_part(start);
+        let plane2 = dot(plane, plane);
         let length = start2.sqrt();
+        let in_plane = plane2.sqrt();
+        let periodic = self.pbc.iter().filter(|&&p| p).count();
+        let most = 0.5 * MAX_CANDIDATES.powf(1.0 / periodic as f64);
         let reach: [i32; 3] = std::array::from_fn(|k| {
             if self.pbc[k] {
-                (length / self.frame.spacings[k] + 0.5).floor() as i32
+                let spacing = self.frame.spacings[k];
+                let bound = (length / spacing + 0.5).min(2.0 * in_plane / spacing);
+                bound.min(most).floor() as i32
             } else {
                 0
             }
         });
-        let mut best = (start2, start, [0i32; 3]);
+        let mut best = (plane2, [0i32; 3]);
         for na in -reach[0]..=reach[0] {
             for nb in -reach[1]..=reach[1] {
                 for nc in -reach[2]..=reach[2] {
                     if na == 0 && nb == 0 && nc == 0 {
                         continue;
                     }
-                    let candidate = self.shifted(start, [na, nb, nc]);
+                    let candidate = self.shifted(plane, [na, nb, nc]);
                     let length2 = dot(candidate, candidate);
-                    if length2 < best.0 - 1e-12 * start2 {
-                        best = (length2, candidate, [na, nb, nc]);
+                    if length2 < best.0 - 1e-12 * plane2 {
+                        best = (length2, [na, nb, nc]);
                     }
                 }
             }
         }
-        let total = std::array::from_fn(|k| base[k] + best.2[k]);
-        (best.1, total)
+        let total = std::array::from_fn(|k| base[k].saturating_add(best.1[k]));
+        (self.shifted(start, best.1), total)
     }
 
     /// Call `visit(v, n)` with v = d + Σ n_k a_k for every lattice shift n
@@ -505,6 +563,39 @@ mod tests {
             }
         }
         assert_relative_eq!(norm(image), best, epsilon = 1e-12);
+        Ok(())
+    }
+
+    #[test]
+    fn a_displacement_far_along_an_open_axis_has_the_in_plane_minimum_image()
+    -> Result<(), CellError> {
+        // An atom 10¹² Å above a skewed slab: the bound on the shifts once
+        // grew with the whole length and the search never ended.
+        let cell = Cell::new([[1.0, 0.0, 0.0], [4.6, 1.0, 0.0], [0.0, 0.0, 10.0]]);
+        let pbc = [true, true, false];
+        let near = cell.minimum_image([7.3, -3.1, 0.5], pbc)?;
+        for z in [1e12, -1e12, 1e300] {
+            let (image, shift) = cell.minimum_image([7.3, -3.1, z], pbc)?;
+            assert_eq!(shift, near.1, "z = {z}");
+            assert_relative_eq!(image[0], near.0[0], epsilon = 1e-12);
+            assert_relative_eq!(image[1], near.0[1], epsilon = 1e-12);
+            assert_eq!(image[2], z);
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn displacements_beyond_the_shift_range_end_without_a_search() -> Result<(), CellError> {
+        // More cells than an i32 shift holds, and NaN: a finite answer at
+        // once, never an overflow or an endless search.
+        let cell = Cell::new([[1.0, 0.0, 0.0], [4.6, 1.0, 0.0], [0.3, 0.2, 1.0]]);
+        let lattice = cell.lattice([true; 3])?;
+        for x in [1e12, -1e12, 1e300, -1e300] {
+            let (_, shift) = lattice.minimum_image([x, 0.5, 0.25]);
+            assert!(shift[0].unsigned_abs() <= 1 << 30, "{x}: {shift:?}");
+        }
+        let (image, _) = lattice.minimum_image([f64::NAN, 0.0, 0.0]);
+        assert!(image[0].is_nan());
         Ok(())
     }
 

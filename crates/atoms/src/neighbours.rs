@@ -33,10 +33,15 @@ pub enum NeighbourError {
         index: usize,
     },
     /// So many periodic images are within the cutoff that listing them would not fit in memory.
-    #[error("{images} periodic images within the cutoff: the cell is far too small for it")]
+    #[error(
+        "{images} periodic images within the {cutoff:.3e} Å cutoff: \
+         the cell is far too small for a cutoff this long"
+    )]
     TooManyImages {
         /// How many images would be needed.
         images: usize,
+        /// The cutoff asked for (Å).
+        cutoff: f64,
     },
     /// An atom lies more than [`MAX_CELLS_OUTSIDE`] cells outside the cell
     /// along a periodic axis: its lattice shift cannot be counted.
@@ -162,6 +167,7 @@ impl CellList {
         if images_per_atom.saturating_mul(n) > MAX_GHOSTS {
             return Err(NeighbourError::TooManyImages {
                 images: images_per_atom.saturating_mul(n),
+                cutoff,
             });
         }
         let mut wrapped = Vec::with_capacity(n);
