@@ -136,6 +136,10 @@ impl CouplingOptions {
     }
 }
 
+/// The most periodic images per atom pair the coupling sums over (a cutoff
+/// of about 150 plane spacings on each of two periodic axes).
+const MAX_IMAGES_PER_PAIR: f64 = 1e5;
+
 /// Lennard-Jones interaction between atoms of different parts.
 #[derive(Clone, Debug)]
 pub struct LennardJonesCoupling {
@@ -148,6 +152,32 @@ impl LennardJonesCoupling {
     /// The coupling for the atoms of `reference`, with UFF/INTERFACE parameters per element.
     pub fn new(reference: &Structure, options: CouplingOptions) -> Result<Self, PotentialError> {
         options.validate()?;
+        let lattice = reference
+            .lattice()
+            .map_err(|error| PotentialError::Unsupported {
+                model: "lj coupling".into(),
+                reason: error.to_string(),
+            })?;
+        if let Some(lattice) = lattice {
+            // Every pair is summed over the images within the cutoff: a cutoff
+            // of many cells would make each evaluation last for hours.
+            let spacings = lattice.plane_spacings();
+            let images: f64 = (0..3)
+                .filter(|&k| lattice.pbc()[k])
+                .map(|k| 2.0 * (options.cutoff / spacings[k]).ceil() + 1.0)
+                .product();
+            if images > MAX_IMAGES_PER_PAIR {
+                return Err(PotentialError::InvalidParameter {
+                    model: "lj coupling".into(),
+                    name: "cutoff".into(),
+                    reason: format!(
+                        "{} Å reaches {images:.3e} periodic images of every atom pair in this \
+                         cell (at most {MAX_IMAGES_PER_PAIR:.0e}): use a cutoff of a few cells",
+                        options.cutoff
+                    ),
+                });
+            }
+        }
         let mut parameters = Vec::with_capacity(reference.len());
         for (index, &number) in reference.numbers.iter().enumerate() {
             let Some(p) = coupling_parameters(number) else {

@@ -294,6 +294,25 @@ fn bad_part_layouts_are_errors() {
     // An element without coupling parameters.
     let sodium = Structure::new(vec![11, 6], vec![[0.0; 3], [3.0, 0.0, 0.0]]);
     assert!(LennardJonesCoupling::new(&sodium, CouplingOptions::default()).is_err());
+    // A cutoff of millions of cells in a slab: each evaluation would sum
+    // about 10¹³ images per pair, so it is refused, naming the key.
+    let far = CouplingOptions {
+        cutoff: 1e7,
+        ..CouplingOptions::default()
+    };
+    let error = LennardJonesCoupling::new(&s, far);
+    assert!(
+        error
+            .as_ref()
+            .is_err_and(|e| e.to_string().contains("parameter `cutoff`")
+                && e.to_string().contains("periodic images")),
+        "{error:?}"
+    );
+    let long = CouplingOptions {
+        cutoff: 100.0,
+        ..CouplingOptions::default()
+    };
+    assert!(LennardJonesCoupling::new(&s, long).is_ok());
     // A structure other than the reference.
     let composite = adsorbate_model(&s);
     let other = read("beta_acid_au111_5x5x6.extxyz");
