@@ -141,9 +141,14 @@ impl Lbfgs {
         };
         let s = &mut self.s[slot];
         let y = &mut self.y[slot];
-        for i in 0..s.len() {
-            s[i] = self.trial.x[i] - point.x[i];
-            y[i] = self.trial.gradient[i] - point.gradient[i];
+        for (s, (new, old)) in s.iter_mut().zip(self.trial.x.iter().zip(&point.x)) {
+            *s = new - old;
+        }
+        for (y, (new, old)) in y
+            .iter_mut()
+            .zip(self.trial.gradient.iter().zip(&point.gradient))
+        {
+            *y = new - old;
         }
         let curvature = dot(s, y);
         let yy = dot(y, y);

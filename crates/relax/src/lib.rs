@@ -773,11 +773,29 @@ impl Method {
     }
 }
 
-/// Largest Euclidean norm of the per-atom 3-vectors in `v` (0 when empty).
+/// Largest Euclidean norm of the per-atom 3-vectors in `v` (0 when empty;
+/// atoms whose norm is NaN are passed over, as by `f64::max`).
+///
+/// The largest squared norm is found first and its root taken once: the
+/// square root is monotonic and correctly rounded, so this is the largest
+/// of the roots to the bit. Four running maxima let the comparisons of
+/// different atoms overlap; the maximum does not depend on their order.
 fn largest_atom_norm(v: &[f64]) -> f64 {
-    v.chunks_exact(3)
-        .map(|a| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt())
-        .fold(0.0, f64::max)
+    let squared = |a: &[f64]| a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+    let mut largest = [0.0f64; 4];
+    let mut blocks = v.chunks_exact(12);
+    for block in &mut blocks {
+        for (lane, atom) in largest.iter_mut().zip(block.chunks_exact(3)) {
+            *lane = lane.max(squared(atom));
+        }
+    }
+    for atom in blocks.remainder().chunks_exact(3) {
+        largest[0] = largest[0].max(squared(atom));
+    }
+    largest[0]
+        .max(largest[1])
+        .max(largest[2].max(largest[3]))
+        .sqrt()
 }
 
 /// Partial sums of [`dot`]: enough independent additions in flight to hide

@@ -671,3 +671,24 @@ fn a_failed_fallback_keeps_the_first_reason() {
         "{text}"
     );
 }
+
+proptest! {
+    /// The largest per-atom norm is the largest of the atoms' roots to the
+    /// bit (the root is taken once, of the largest square), for any number
+    /// of atoms (whole blocks of four and a remainder), NaN atoms passed over.
+    #[test]
+    fn largest_atom_norm_is_the_largest_root_to_the_bit(
+        values in prop::collection::vec(-1e3..1e3f64, 0..40),
+        nan_at in prop::option::of(0usize..40),
+    ) {
+        let mut v: Vec<f64> = values[..values.len() / 3 * 3].to_vec();
+        if let Some(k) = nan_at.filter(|&k| k < v.len()) {
+            v[k] = f64::NAN;
+        }
+        let expected = v
+            .chunks_exact(3)
+            .map(|a| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt())
+            .fold(0.0, f64::max);
+        prop_assert_eq!(largest_atom_norm(&v).to_bits(), expected.to_bits());
+    }
+}
