@@ -571,7 +571,9 @@ impl Comparer {
         let lists = lists
             .into_iter()
             .map(|(key, mut list)| {
-                list.sort_by(f64::total_cmp);
+                // Values equal under total_cmp have the same bits, so the
+                // unstable sort (no scratch allocation) gives the same list.
+                list.sort_unstable_by(f64::total_cmp);
                 (key, list)
             })
             .collect();
@@ -982,6 +984,12 @@ impl MinimaStore {
 
     fn push(&mut self, minimum: Minimum) -> Result<(), StoreError> {
         let fingerprint = self.comparer.fingerprint(&minimum.structure)?;
+        self.push_with(minimum, fingerprint);
+        Ok(())
+    }
+
+    /// [`MinimaStore::push`] with the minimum's fingerprint already made.
+    fn push_with(&mut self, minimum: Minimum, fingerprint: Fingerprint) {
         let id = self.minima.len();
         let at = self
             .by_energy
@@ -989,7 +997,6 @@ impl MinimaStore {
         self.by_energy.insert(at, id);
         self.fingerprints.push(fingerprint);
         self.minima.push(Minimum { id, ..minimum });
-        Ok(())
     }
 
     /// The comparer in use.
@@ -1019,6 +1026,18 @@ impl MinimaStore {
 
     /// The stored minimum that `structure` (energy `energy`) duplicates, if any (lowest id).
     pub fn find(&self, structure: &Structure, energy: f64) -> Result<Option<usize>, StoreError> {
+        self.find_with(structure, energy, &mut None)
+    }
+
+    /// [`MinimaStore::find`], keeping the fingerprint of `structure` in
+    /// `fingerprint` once made (it is made only when some stored minimum is
+    /// close enough in energy), so that a new minimum is not fingerprinted twice.
+    fn find_with(
+        &self,
+        structure: &Structure,
+        energy: f64,
+        fingerprint: &mut Option<Fingerprint>,
+    ) -> Result<Option<usize>, StoreError> {
         let tolerance = self.comparer.options.energy_tolerance;
         let low = self
             .by_energy
@@ -1031,10 +1050,13 @@ impl MinimaStore {
             return Ok(None);
         }
         candidates.sort_unstable();
-        let fingerprint = self.comparer.fingerprint(structure)?;
+        let fingerprint = match fingerprint {
+            Some(fingerprint) => fingerprint,
+            None => fingerprint.insert(self.comparer.fingerprint(structure)?),
+        };
         Ok(candidates.into_iter().find(|&k| {
             self.comparer
-                .fingerprints_match(&fingerprint, &self.fingerprints[k])
+                .fingerprints_match(fingerprint, &self.fingerprints[k])
                 && self
                     .comparer
                     .superpose(structure, &self.minima[k].structure)
@@ -1052,20 +1074,28 @@ impl MinimaStore {
         step: u64,
         walker: usize,
     ) -> Result<Visit, StoreError> {
-        if let Some(id) = self.find(structure, energy)? {
+        let mut fingerprint = None;
+        if let Some(id) = self.find_with(structure, energy, &mut fingerprint)? {
             self.minima[id].visits += 1;
             return Ok(Visit { id, new: false });
         }
+        let fingerprint = match fingerprint {
+            Some(fingerprint) => fingerprint,
+            None => self.comparer.fingerprint(structure)?,
+        };
         let id = self.minima.len();
-        self.push(Minimum {
-            id,
-            energy,
-            structure: structure.clone(),
-            first_step: step,
-            first_walker: walker,
-            visits: 1,
-            classification: classification.clone(),
-        })?;
+        self.push_with(
+            Minimum {
+                id,
+                energy,
+                structure: structure.clone(),
+                first_step: step,
+                first_walker: walker,
+                visits: 1,
+                classification: classification.clone(),
+            },
+            fingerprint,
+        );
         Ok(Visit { id, new: true })
     }
 }
