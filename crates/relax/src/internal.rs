@@ -30,6 +30,26 @@
 //! bonds: with it the free Ag atoms of CH4/Ag(111) crept, and the
 //! relaxations needed 1.7× the gradient evaluations).
 //!
+//! **Surroundings.** What holds a fragment or a Cartesian atom in place is
+//! its contacts with other atoms, which the diagonal above knows nothing
+//! of. So every pair of atoms not in one subsystem (adsorbate–metal,
+//! metal–metal, free–fixed, fragment–fragment) closer than 2 r₀ (r₀ the sum
+//! of covalent radii) gets the stretch-like Cartesian curvature
+//! μ exp(−A (r/r₀ − 1)) u uᵀ of the exponential preconditioner of Packwood
+//! et al. (J. Chem. Phys. 144, 164109 (2016); their A = 3 and cutoff, μ =
+//! 1 eV/Å²), a fixed partner holding the free atom on its own diagonal
+//! block; the sum is taken to the coordinates as (B̃⁻¹)ᵀ H_x B̃⁻¹. With it,
+//! the Cartesian atoms' own curvature and the rigid-body curvatures of a
+//! subsystem with an atom outside it within 5 Å are 0.1 of the above: an
+//! adsorbate slides and turns over a surface with far less curvature than
+//! 0.05 Eₕ/bohr² (on CH4/Ag(111) the lateral translations and the turn
+//! about the surface normal are flat to within 0.02 eV/Å² at the minimum).
+//! A lone molecule keeps the full rigid curvatures and gets no pair terms.
+//! Measured on the trials of `cargo xtask bench relax` (BENCHMARKS.md):
+//! mean gradient evaluations CH4/Ag(111) 30.0 → 21.6, β-acid/Au(111)
+//! 43.0 → 36.6, valence 46.7 → 47.4, GFN-FF 21.1 → 20.4 (the last two
+//! move only where a trial's molecule falls into fragments).
+//!
 //! **Hessian.** Every step the Hessian is made anew: the model Hessian at
 //! the current structure (Schlegel's stretch curvatures follow the bond
 //! lengths) with the BFGS updates of all accepted steps so far replayed in
@@ -84,6 +104,18 @@ const TRUST_MAX: f64 = 0.3;
 const TRUST_MIN: f64 = 1.2e-3;
 /// Curvature of a rigid translation and of a Cartesian coordinate (eV/Å²): geomeTRIC's 0.05 Eₕ/bohr².
 const RIGID_CURVATURE: f64 = 0.05 * HARTREE / (BOHR * BOHR);
+/// Factor on the rigid-body curvatures of a subsystem with surroundings and
+/// on a Cartesian atom's own curvature, whose environment the pair
+/// curvatures describe (see the module documentation).
+const SURROUNDED_SCALE: f64 = 0.1;
+/// A subsystem has surroundings when an atom outside it lies within this distance (Å).
+const SURROUNDINGS: f64 = 5.0;
+/// Pair curvature at r = r₀, the sum of covalent radii (eV/Å²): μ of the exponential preconditioner.
+const PAIR_CURVATURE: f64 = 1.0;
+/// Decay A of the pair curvature μ exp(−A (r/r₀ − 1)) (Packwood et al.'s default).
+const PAIR_DECAY: f64 = 3.0;
+/// Pairs from this multiple of r₀ on have no curvature (Packwood et al.'s 2 r_nn).
+const PAIR_RANGE: f64 = 2.0;
 /// Factor on Schlegel's primitive curvatures (see the module documentation).
 const MODEL_SCALE: f64 = 0.7;
 /// Smallest |eigenvalue| of the Hessian used in a step (eV per coordinate unit²).
@@ -242,21 +274,140 @@ fn primitive_curvatures(set: &PrimitiveSet, structure: &Structure) -> Result<Vec
     Ok(k)
 }
 
-/// The model Hessian of `system` at `structure` (see the module documentation).
-fn model_hessian(system: &CoordinateSystem, structure: &Structure) -> Result<Mat<f64>, DicError> {
+/// What the model Hessian takes from the atoms around each subsystem.
+struct Surroundings {
+    /// Per block: `true` for a subsystem with an atom outside it within `SURROUNDINGS` Å.
+    surrounded: Vec<bool>,
+    /// The pair curvatures in the free atoms' Cartesian components (3 per free
+    /// atom, eV/Å²); `None` without any pair.
+    pairs: Option<Mat<f64>>,
+}
+
+/// The pair model of the atoms not bonded within one subsystem (see the
+/// module documentation): every pair closer than `PAIR_RANGE` r₀ whose atoms
+/// are not in the same subsystem and not both fixed gets the stretch-like
+/// curvature μ exp(−A (r/r₀ − 1)) u uᵀ, r₀ the sum of covalent radii.
+fn surroundings(
+    system: &CoordinateSystem,
+    structure: &Structure,
+    free: &[usize],
+) -> Result<Surroundings, DicError> {
+    let mut subsystem = vec![usize::MAX; structure.len()];
+    for (b, block) in system.blocks().iter().enumerate() {
+        if block.kind() != BlockKind::Cartesian {
+            for &a in block.atoms() {
+                subsystem[a] = b;
+            }
+        }
+    }
+    let mut slot = vec![usize::MAX; structure.len()];
+    for (k, &a) in free.iter().enumerate() {
+        slot[a] = k;
+    }
+    let largest_radius = (0..structure.len())
+        .map(|a| structure.element(a).covalent_radius)
+        .fold(0.0, f64::max);
+    let cutoff = SURROUNDINGS.max(PAIR_RANGE * 2.0 * largest_radius);
+    let pairs = atoms::neighbour_pairs(structure, cutoff)
+        .map_err(|error| DicError::Internals(error.into()))?;
+    let mut surrounded = vec![false; system.blocks().len()];
+    let n = 3 * free.len();
+    let mut hessian = Mat::<f64>::zeros(n, n);
+    let mut any = false;
+    for p in pairs {
+        let (bi, bj) = (subsystem[p.i], subsystem[p.j]);
+        if p.i == p.j || (bi != usize::MAX && bi == bj) {
+            continue;
+        }
+        if p.distance < SURROUNDINGS {
+            for b in [bi, bj] {
+                if b != usize::MAX {
+                    surrounded[b] = true;
+                }
+            }
+        }
+        let (si, sj) = (slot[p.i], slot[p.j]);
+        let r0 = structure.element(p.i).covalent_radius + structure.element(p.j).covalent_radius;
+        if (si == usize::MAX && sj == usize::MAX) || p.distance >= PAIR_RANGE * r0 {
+            continue;
+        }
+        any = true;
+        let k = PAIR_CURVATURE * (-PAIR_DECAY * (p.distance / r0 - 1.0)).exp();
+        let u = p.vector.map(|x| x / p.distance);
+        for c in 0..3 {
+            for d in 0..3 {
+                let kuu = k * u[c] * u[d];
+                // A fixed partner holds the free atom in place: only its own block.
+                if si != usize::MAX {
+                    hessian[(3 * si + c, 3 * si + d)] += kuu;
+                }
+                if sj != usize::MAX {
+                    hessian[(3 * sj + c, 3 * sj + d)] += kuu;
+                }
+                if si != usize::MAX && sj != usize::MAX {
+                    hessian[(3 * si + c, 3 * sj + d)] -= kuu;
+                    hessian[(3 * sj + c, 3 * si + d)] -= kuu;
+                }
+            }
+        }
+    }
+    Ok(Surroundings {
+        surrounded,
+        pairs: any.then_some(hessian),
+    })
+}
+
+/// The model Hessian of `system` at `structure` (see the module
+/// documentation); `inverse` is B̃⁻¹ there (free Cartesian components ×
+/// coordinates), which takes the pair curvatures to the coordinates.
+fn model_hessian(
+    system: &CoordinateSystem,
+    structure: &Structure,
+    inverse: &Mat<f64>,
+    free: &[usize],
+) -> Result<Mat<f64>, DicError> {
+    let around = surroundings(system, structure, free)?;
+    let mut h = own_curvatures(system, structure, &around.surrounded)?;
+    if let Some(pairs) = around.pairs {
+        if pairs.nrows() != inverse.nrows() || h.nrows() != inverse.ncols() {
+            return Err(DicError::Length {
+                what: "B̃⁻¹ rows",
+                expected: pairs.nrows(),
+                found: inverse.nrows(),
+            });
+        }
+        // E(q) ≈ ½ dxᵀ H_x dx with dx = B̃⁻¹ dq.
+        h += inverse.transpose() * &pairs * inverse;
+    }
+    Ok(h)
+}
+
+/// The model curvatures of each block's own coordinates: DICs from the
+/// primitives, rigid motions and Cartesian atoms on the diagonal (softened
+/// where `surrounded`, and for every Cartesian atom, see the module documentation).
+fn own_curvatures(
+    system: &CoordinateSystem,
+    structure: &Structure,
+    surrounded: &[bool],
+) -> Result<Mat<f64>, DicError> {
     let n = system.len();
     let mut h = Mat::<f64>::zeros(n, n);
     for (b, block) in system.blocks().iter().enumerate() {
         let range = system.block_range(b);
         if block.kind() == BlockKind::Cartesian {
             for i in range {
-                h[(i, i)] = RIGID_CURVATURE;
+                h[(i, i)] = RIGID_CURVATURE * SURROUNDED_SCALE;
             }
             continue;
         }
+        let rigid = if surrounded.get(b).copied().unwrap_or(false) {
+            RIGID_CURVATURE * SURROUNDED_SCALE
+        } else {
+            RIGID_CURVATURE
+        };
         let mut at = range.start;
         for _ in 0..block.n_translations() {
-            h[(at, at)] = RIGID_CURVATURE;
+            h[(at, at)] = rigid;
             at += 1;
         }
         if block.n_rotations() > 0 {
@@ -286,7 +437,7 @@ fn model_hessian(system: &CoordinateSystem, structure: &Structure) -> Result<Mat
                 .sum::<f64>()
                 / count;
             for _ in 0..block.n_rotations() {
-                h[(at, at)] = RIGID_CURVATURE * spread.max(0.25);
+                h[(at, at)] = rigid * spread.max(0.25);
                 at += 1;
             }
         }
@@ -365,7 +516,7 @@ impl State {
     ) -> Result<Self, DicError> {
         let coordinates = Coordinates::build(structure, dic_options)?;
         let (coordinates, inverse) = Self::invertible(coordinates, structure, free, dic_options)?;
-        let hessian = model_hessian(&coordinates.system, structure)?;
+        let hessian = model_hessian(&coordinates.system, structure, &inverse, free)?;
         let gradient = mul_transposed(&inverse, gx);
         Ok(Self {
             coordinates,
@@ -432,7 +583,7 @@ impl State {
                 self.history = history;
                 self.coordinates = coordinates;
                 self.inverse = inverse;
-                self.refresh()?;
+                self.refresh(free)?;
             }
             (old_b, _) => {
                 // Without B̃ in both coordinate sets the history cannot be
@@ -443,7 +594,7 @@ impl State {
                         let m = &b * &inverse;
                         m.transpose() * &self.hessian * &m
                     }
-                    _ => model_hessian(&coordinates.system, &self.structure)?,
+                    _ => model_hessian(&coordinates.system, &self.structure, &inverse, free)?,
                 };
                 self.history.clear();
                 self.base = None;
@@ -458,10 +609,15 @@ impl State {
 
     /// The Hessian anew: the model Hessian at the current structure with
     /// the BFGS updates of the history replayed in order.
-    fn refresh(&mut self) -> Result<(), DicError> {
+    fn refresh(&mut self, free: &[usize]) -> Result<(), DicError> {
         let mut hessian = match &self.base {
             Some(base) => base.clone(),
-            None => model_hessian(&self.coordinates.system, &self.structure)?,
+            None => model_hessian(
+                &self.coordinates.system,
+                &self.structure,
+                &self.inverse,
+                free,
+            )?,
         };
         for (s, y) in &self.history {
             bfgs_update(&mut hessian, s, y);
@@ -584,7 +740,7 @@ impl State {
                 if self.coordinates.bonds_changed(&self.structure, dic_options) {
                     self.rebuild(free, gx, dic_options)
                 } else {
-                    self.refresh()
+                    self.refresh(free)
                 }
             }
             // B̃ turned singular: the coordinates no longer describe the structure.
@@ -691,8 +847,13 @@ impl Internal {
                     .map_err(coordinates_error(step_index))?;
                 state.history.clear();
                 state.base = None;
-                state.hessian = model_hessian(&state.coordinates.system, &state.structure)
-                    .map_err(coordinates_error(step_index))?;
+                state.hessian = model_hessian(
+                    &state.coordinates.system,
+                    &state.structure,
+                    &state.inverse,
+                    &free,
+                )
+                .map_err(coordinates_error(step_index))?;
                 if rebuilt {
                     return Err(RelaxError::SingularHessian { step: step_index });
                 }
@@ -818,8 +979,169 @@ mod tests {
         assert!((0..s.nrows()).all(|i| s[i] > 0.0));
     }
 
+    /// Ethane over three free silver atoms and a fixed one: a molecule with
+    /// surroundings, and Cartesian atoms bonded to a fixed atom.
+    fn ethane_over_silver() -> Structure {
+        let ethane = ethane_over_a_fixed_atom();
+        // A triangle of side 2.89 Å (Ag–Ag) 3 Å under the molecule, the fixed
+        // atom 2.89 Å from each of its corners.
+        let mut numbers = ethane.numbers;
+        numbers[8] = 47;
+        let mut positions = ethane.positions;
+        positions[8] = [0.0, 0.0, -6.36];
+        for (x, y) in [(1.669, 0.0), (-0.834, 1.445), (-0.834, -1.445)] {
+            numbers.push(47);
+            positions.push([x, y, -4.0]);
+        }
+        let mut s = Structure::new(numbers, positions);
+        s.fixed[8] = true;
+        s
+    }
+
+    fn state_of(s: &Structure) -> State {
+        let free = s.free_indices();
+        let gx = vec![0.0; 3 * free.len()];
+        State::new(s, &free, &gx, &DicOptions::default()).expect("state")
+    }
+
+    /// The smallest and largest eigenvalue of a symmetric matrix.
+    fn extreme_eigenvalues(h: &Mat<f64>) -> (f64, f64) {
+        let evd = h.self_adjoint_eigen(Side::Lower).expect("evd");
+        let s = evd.S().column_vector();
+        (s[0], s[s.nrows() - 1])
+    }
+
+    #[test]
+    fn an_isolated_molecule_keeps_its_rigid_curvatures_and_has_no_pairs() {
+        let mut s = ethane_over_a_fixed_atom();
+        s.positions[8] = [0.0, 0.0, -30.0];
+        let state = state_of(&s);
+        let around =
+            surroundings(&state.coordinates.system, &s, &s.free_indices()).expect("surroundings");
+        assert_eq!(around.surrounded, vec![false]);
+        assert!(around.pairs.is_none());
+        // The first coordinate is a translation: the full rigid curvature.
+        assert_eq!(state.hessian[(0, 0)], RIGID_CURVATURE);
+    }
+
+    #[test]
+    fn a_molecule_over_metal_atoms_gets_soft_rigid_motions_and_pair_curvatures() {
+        let s = ethane_over_silver();
+        let free = s.free_indices();
+        let state = state_of(&s);
+        let system = &state.coordinates.system;
+        let counts = system.counts();
+        assert_eq!((counts.translations, counts.cartesian), (3, 9));
+        let around = surroundings(system, &s, &free).expect("surroundings");
+        assert_eq!(around.surrounded, vec![true, false]);
+        let pairs = around.pairs.expect("pairs");
+        // Symmetric and positive semi-definite, nothing between two atoms of
+        // the molecule (its own primitives model those).
+        for i in 0..pairs.nrows() {
+            for j in 0..pairs.ncols() {
+                assert!((pairs[(i, j)] - pairs[(j, i)]).abs() < 1e-12);
+            }
+        }
+        assert!(extreme_eigenvalues(&pairs).0 > -1e-10);
+        assert_eq!(pairs[(0, 3)], 0.0);
+        // The fixed silver atom holds the free ones: a uniform shift of the
+        // free atoms costs curvature (it would not without a fixed atom).
+        let shift: Vec<f64> = (0..pairs.nrows()).map(|i| f64::from(i % 3 == 2)).collect();
+        assert!(super::super::dot(&shift, &mul(&pairs, &shift)) > 1e-3);
+        let (low, _) = extreme_eigenvalues(&state.hessian);
+        assert!(low > 0.0, "model Hessian not positive definite: {low}");
+        assert!(state.hessian[(0, 0)] < RIGID_CURVATURE);
+    }
+
+    #[test]
+    fn without_fixed_atoms_a_uniform_shift_costs_no_pair_curvature() {
+        let mut s = ethane_over_silver();
+        s.fixed[8] = false;
+        let free = s.free_indices();
+        let state = state_of(&s);
+        let pairs = surroundings(&state.coordinates.system, &s, &free)
+            .expect("surroundings")
+            .pairs
+            .expect("pairs");
+        for axis in 0..3 {
+            let shift: Vec<f64> = (0..pairs.nrows())
+                .map(|i| f64::from(i % 3 == axis))
+                .collect();
+            let image = mul(&pairs, &shift);
+            assert!(image.iter().all(|x| x.abs() < 1e-12), "{image:?}");
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// The pair curvatures turn with the structure: H(R x) = R H(x) Rᵀ
+        /// atom block by atom block (a non-periodic structure).
+        #[test]
+        fn pair_curvatures_rotate_with_the_structure(
+            axis in proptest::collection::vec(-1.0f64..1.0, 3),
+            angle in -3.0f64..3.0,
+            rattle in proptest::collection::vec(-0.2f64..0.2, 36),
+        ) {
+            let norm = axis.iter().map(|x| x * x).sum::<f64>().sqrt();
+            prop_assume!(norm > 1e-3);
+            let u = [axis[0] / norm, axis[1] / norm, axis[2] / norm];
+            let (sin, cos) = angle.sin_cos();
+            // Rodrigues' rotation matrix.
+            let mut r = [[0.0; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    let cross = match (i, j) {
+                        (0, 1) => -u[2],
+                        (0, 2) => u[1],
+                        (1, 0) => u[2],
+                        (1, 2) => -u[0],
+                        (2, 0) => -u[1],
+                        (2, 1) => u[0],
+                        _ => 0.0,
+                    };
+                    r[i][j] = cos * f64::from(i == j) + sin * cross + (1.0 - cos) * u[i] * u[j];
+                }
+            }
+            let mut s = ethane_over_silver();
+            for (a, p) in s.positions.iter_mut().enumerate() {
+                for c in 0..3 {
+                    p[c] += rattle[3 * a + c];
+                }
+            }
+            let mut turned = s.clone();
+            for p in &mut turned.positions {
+                let q = *p;
+                *p = [0, 1, 2].map(|i| (0..3).map(|j| r[i][j] * q[j]).sum());
+            }
+            let free = s.free_indices();
+            let system = CoordinateSystem::cdic(&s, &[(0..8).collect()], &DicOptions::default())
+                .expect("coordinates");
+            let h = surroundings(&system, &s, &free).expect("pairs").pairs.expect("pairs");
+            let turned_system =
+                CoordinateSystem::cdic(&turned, &[(0..8).collect()], &DicOptions::default())
+                    .expect("coordinates");
+            let g = surroundings(&turned_system, &turned, &free)
+                .expect("pairs")
+                .pairs
+                .expect("pairs");
+            for a in 0..free.len() {
+                for b in 0..free.len() {
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            let rotated: f64 = (0..3)
+                                .map(|k| {
+                                    (0..3)
+                                        .map(|l| r[i][k] * h[(3 * a + k, 3 * b + l)] * r[j][l])
+                                        .sum::<f64>()
+                                })
+                                .sum();
+                            prop_assert!((g[(3 * a + i, 3 * b + j)] - rotated).abs() < 1e-9);
+                        }
+                    }
+                }
+            }
+        }
 
         /// g_q = (B̃ᵀ)⁻¹ g_x is the derivative of the energy along each
         /// coordinate: central differences of E at back-transformed
