@@ -162,6 +162,36 @@ fn methane_on_ag111_with_fixed_layers() {
     same_minimum(&model, &start, 1e-3);
 }
 
+/// Methane pressed into the slab, as a basin-hopping trial move leaves it:
+/// the free silver atoms under it start with forces of several eV/Å and
+/// their contacts with the fixed layer (the pair curvatures of the model
+/// Hessian) hold them while the molecule is pushed back out.
+#[test]
+fn methane_pressed_into_the_slab() {
+    let file = "ch4_ag111_2x2x4.extxyz";
+    let model = adsorbate_model(&read(file));
+    let minimum = run(&model, &read(file), OptimizerKind::Lbfgs, 1e-4);
+    let mut start = rattled(&minimum.structure, 0.02, 13);
+    for a in 0..start.len() {
+        if start.tags[a] == 0 {
+            start.positions[a][2] -= 0.8;
+        }
+    }
+    let mut forces = vec![[0.0; 3]; start.len()];
+    if let Err(error) = model.energy_forces(&start, &mut forces) {
+        panic!("{error}");
+    }
+    let metal_force = (0..start.len())
+        .filter(|&a| start.tags[a] != 0 && !start.fixed[a])
+        .map(|a| forces[a].iter().map(|f| f * f).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    assert!(
+        metal_force > 1.0,
+        "largest force on a free Ag atom {metal_force} eV/Å"
+    );
+    same_minimum(&model, &start, 1e-3);
+}
+
 #[test]
 fn beta_ionylideneacetic_acid_on_au111_with_a_fixed_slab() {
     let file = "beta_acid_au111_5x5x6.extxyz";
