@@ -47,8 +47,9 @@
 //! A lone molecule keeps the full rigid curvatures and gets no pair terms.
 //! Measured on the trials of `cargo xtask bench relax` (BENCHMARKS.md):
 //! mean gradient evaluations CH4/Ag(111) 30.0 → 21.6, β-acid/Au(111)
-//! 43.0 → 36.6, valence 46.7 → 47.4, GFN-FF 21.1 → 20.4 (the last two
-//! move only where a trial's molecule falls into fragments).
+//! 43.0 → 36.6, valence 46.7 → 47.4, GFN-FF 21.1 → 20.4, GFN2-xTB 20.8
+//! → 21.2 (the last three move only where a trial's molecule falls into
+//! fragments).
 //!
 //! **Hessian.** Every step the Hessian is made anew: the model Hessian at
 //! the current structure (Schlegel's stretch curvatures follow the bond
@@ -328,7 +329,8 @@ fn surroundings(
         }
         let (si, sj) = (slot[p.i], slot[p.j]);
         let r0 = structure.element(p.i).covalent_radius + structure.element(p.j).covalent_radius;
-        if (si == usize::MAX && sj == usize::MAX) || p.distance >= PAIR_RANGE * r0 {
+        // No radius (r₀ = 0) means no known bonding length to scale by.
+        if (si == usize::MAX && sj == usize::MAX) || r0 <= 0.0 || p.distance >= PAIR_RANGE * r0 {
             continue;
         }
         any = true;
@@ -369,11 +371,18 @@ fn model_hessian(
     let around = surroundings(system, structure, free)?;
     let mut h = own_curvatures(system, structure, &around.surrounded)?;
     if let Some(pairs) = around.pairs {
-        if pairs.nrows() != inverse.nrows() || h.nrows() != inverse.ncols() {
+        if pairs.nrows() != inverse.nrows() {
             return Err(DicError::Length {
-                what: "B̃⁻¹ rows",
+                what: "rows of B̃⁻¹ (free Cartesian components)",
                 expected: pairs.nrows(),
                 found: inverse.nrows(),
+            });
+        }
+        if h.nrows() != inverse.ncols() {
+            return Err(DicError::Length {
+                what: "columns of B̃⁻¹ (coordinates)",
+                expected: h.nrows(),
+                found: inverse.ncols(),
             });
         }
         // E(q) ≈ ½ dxᵀ H_x dx with dx = B̃⁻¹ dq.
