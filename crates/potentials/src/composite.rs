@@ -140,6 +140,17 @@ impl CouplingOptions {
 /// of about 150 plane spacings on each of two periodic axes).
 const MAX_IMAGES_PER_PAIR: f64 = 1e5;
 
+/// The lattice the coupling sums images over (`None` for a cluster), or
+/// why the structure's cell cannot be used.
+fn coupling_lattice(structure: &Structure) -> Result<Option<atoms::Lattice>, PotentialError> {
+    structure
+        .lattice()
+        .map_err(|error| PotentialError::Unsupported {
+            model: "lj coupling".into(),
+            reason: error.to_string(),
+        })
+}
+
 /// Lennard-Jones interaction between atoms of different parts.
 #[derive(Clone, Debug)]
 pub struct LennardJonesCoupling {
@@ -152,12 +163,7 @@ impl LennardJonesCoupling {
     /// The coupling for the atoms of `reference`, with UFF/INTERFACE parameters per element.
     pub fn new(reference: &Structure, options: CouplingOptions) -> Result<Self, PotentialError> {
         options.validate()?;
-        let lattice = reference
-            .lattice()
-            .map_err(|error| PotentialError::Unsupported {
-                model: "lj coupling".into(),
-                reason: error.to_string(),
-            })?;
+        let lattice = coupling_lattice(reference)?;
         if let Some(lattice) = lattice {
             // Every pair is summed over the images within the cutoff: a cutoff
             // of many cells would make each evaluation last for hours.
@@ -211,12 +217,7 @@ impl LennardJonesCoupling {
     ) -> Result<f64, PotentialError> {
         let (start, cutoff) = (self.options.switch_start, self.options.cutoff);
         let cutoff2 = cutoff * cutoff;
-        let images = structure
-            .lattice()
-            .map_err(|error| PotentialError::Unsupported {
-                model: "lj coupling".into(),
-                reason: error.to_string(),
-            })?;
+        let images = coupling_lattice(structure)?;
         let positions = &structure.positions;
         let mut energy = 0.0;
         for p in 0..groups.len() {
