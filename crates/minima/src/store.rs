@@ -1026,18 +1026,16 @@ impl MinimaStore {
 
     /// The stored minimum that `structure` (energy `energy`) duplicates, if any (lowest id).
     pub fn find(&self, structure: &Structure, energy: f64) -> Result<Option<usize>, StoreError> {
-        self.find_with(structure, energy, &mut None)
+        let candidates = self.candidates(energy);
+        if candidates.is_empty() {
+            return Ok(None);
+        }
+        let fingerprint = self.comparer.fingerprint(structure)?;
+        Ok(self.duplicated(structure, &fingerprint, candidates))
     }
 
-    /// [`MinimaStore::find`], keeping the fingerprint of `structure` in
-    /// `fingerprint` once made (it is made only when some stored minimum is
-    /// close enough in energy), so that a new minimum is not fingerprinted twice.
-    fn find_with(
-        &self,
-        structure: &Structure,
-        energy: f64,
-        fingerprint: &mut Option<Fingerprint>,
-    ) -> Result<Option<usize>, StoreError> {
+    /// The stored minima within `energy_tolerance` of `energy` (eV), lowest id first.
+    fn candidates(&self, energy: f64) -> Vec<usize> {
         let tolerance = self.comparer.options.energy_tolerance;
         let low = self
             .by_energy
@@ -1046,22 +1044,25 @@ impl MinimaStore {
             .by_energy
             .partition_point(|&k| self.minima[k].energy <= energy + tolerance);
         let mut candidates: Vec<usize> = self.by_energy[low..high].to_vec();
-        if candidates.is_empty() {
-            return Ok(None);
-        }
         candidates.sort_unstable();
-        let fingerprint = match fingerprint {
-            Some(fingerprint) => fingerprint,
-            None => fingerprint.insert(self.comparer.fingerprint(structure)?),
-        };
-        Ok(candidates.into_iter().find(|&k| {
+        candidates
+    }
+
+    /// The first of `candidates` that `structure` (with its `fingerprint`) duplicates.
+    fn duplicated(
+        &self,
+        structure: &Structure,
+        fingerprint: &Fingerprint,
+        candidates: Vec<usize>,
+    ) -> Option<usize> {
+        candidates.into_iter().find(|&k| {
             self.comparer
                 .fingerprints_match(fingerprint, &self.fingerprints[k])
                 && self
                     .comparer
                     .superpose(structure, &self.minima[k].structure)
                     .is_some()
-        }))
+        })
     }
 
     /// Record a relaxed structure found at `step` by `walker`: a visit of a
@@ -1074,15 +1075,13 @@ impl MinimaStore {
         step: u64,
         walker: usize,
     ) -> Result<Visit, StoreError> {
-        let mut fingerprint = None;
-        if let Some(id) = self.find_with(structure, energy, &mut fingerprint)? {
+        // Needed either way: to compare with the candidates, or to store a new minimum.
+        let fingerprint = self.comparer.fingerprint(structure)?;
+        let candidates = self.candidates(energy);
+        if let Some(id) = self.duplicated(structure, &fingerprint, candidates) {
             self.minima[id].visits += 1;
             return Ok(Visit { id, new: false });
         }
-        let fingerprint = match fingerprint {
-            Some(fingerprint) => fingerprint,
-            None => self.comparer.fingerprint(structure)?,
-        };
         let id = self.minima.len();
         self.push_with(
             Minimum {
