@@ -367,6 +367,28 @@ impl Lattice {
         self.frame.spacings
     }
 
+    /// How many cells (⌈cutoff / h_k⌉, as a float) a displacement can be
+    /// shifted along each periodic axis and still come within `cutoff` (Å)
+    /// of the cell it started from; 0 on open axes.
+    pub fn image_reach(&self, cutoff: f64) -> [f64; 3] {
+        std::array::from_fn(|k| {
+            if self.pbc[k] {
+                (cutoff / self.frame.spacings[k]).ceil()
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// The number of lattice shifts within [`Lattice::image_reach`] of a
+    /// cutoff (Å): Π (2 reach_k + 1), as a float so that it cannot overflow.
+    pub fn images_within(&self, cutoff: f64) -> f64 {
+        self.image_reach(cutoff)
+            .iter()
+            .map(|r| 2.0 * r + 1.0)
+            .product()
+    }
+
     /// Half the smallest lattice-plane spacing over the periodic axes (Å):
     /// a displacement shorter than this is its own minimum image.
     pub fn half_spacing(&self) -> f64 {

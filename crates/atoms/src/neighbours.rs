@@ -161,15 +161,15 @@ impl CellList {
         // Fractional padding per periodic axis: images this far outside [0, 1) can still be in reach.
         let padding: [f64; 3] =
             std::array::from_fn(|k| if pbc[k] { cutoff / spacings[k] } else { 0.0 });
-        let reach: [i32; 3] =
-            std::array::from_fn(|k| if pbc[k] { padding[k].ceil() as i32 } else { 0 });
-        let images_per_atom: usize = reach.iter().map(|&r| 2 * r as usize + 1).product();
-        if images_per_atom.saturating_mul(n) > MAX_GHOSTS {
+        let ghosts = lattice.images_within(cutoff) * n as f64;
+        if ghosts > MAX_GHOSTS as f64 {
             return Err(NeighbourError::TooManyImages {
-                images: images_per_atom.saturating_mul(n),
+                // Saturates beyond usize::MAX.
+                images: ghosts as usize,
                 cutoff,
             });
         }
+        let reach = lattice.image_reach(cutoff).map(|r| r as i32);
         let mut wrapped = Vec::with_capacity(n);
         for (index, p) in structure.positions.iter().take(n).enumerate() {
             let mut f = lattice.fractional(*p);

@@ -167,11 +167,7 @@ impl LennardJonesCoupling {
         if let Some(lattice) = lattice {
             // Every pair is summed over the images within the cutoff: a cutoff
             // of many cells would make each evaluation last for hours.
-            let spacings = lattice.plane_spacings();
-            let images: f64 = (0..3)
-                .filter(|&k| lattice.pbc()[k])
-                .map(|k| 2.0 * (options.cutoff / spacings[k]).ceil() + 1.0)
-                .product();
+            let images = lattice.images_within(options.cutoff);
             if images > MAX_IMAGES_PER_PAIR {
                 return Err(PotentialError::InvalidParameter {
                     model: "lj coupling".into(),
