@@ -1094,24 +1094,13 @@ mod tests {
         ) {
             let norm = axis.iter().map(|x| x * x).sum::<f64>().sqrt();
             prop_assume!(norm > 1e-3);
-            let u = [axis[0] / norm, axis[1] / norm, axis[2] / norm];
-            let (sin, cos) = angle.sin_cos();
-            // Rodrigues' rotation matrix.
-            let mut r = [[0.0; 3]; 3];
-            for i in 0..3 {
-                for j in 0..3 {
-                    let cross = match (i, j) {
-                        (0, 1) => -u[2],
-                        (0, 2) => u[1],
-                        (1, 0) => u[2],
-                        (1, 2) => -u[0],
-                        (2, 0) => -u[1],
-                        (2, 1) => u[0],
-                        _ => 0.0,
-                    };
-                    r[i][j] = cos * f64::from(i == j) + sin * cross + (1.0 - cos) * u[i] * u[j];
-                }
-            }
+            let (sin, cos) = (0.5 * angle).sin_cos();
+            let r = atoms::superpose::rotation_matrix([
+                cos,
+                sin * axis[0] / norm,
+                sin * axis[1] / norm,
+                sin * axis[2] / norm,
+            ]);
             let mut s = ethane_over_silver();
             for (a, p) in s.positions.iter_mut().enumerate() {
                 for c in 0..3 {
