@@ -120,7 +120,7 @@ class Model:
 
 class TbliteModel(Model):
     """tblite's GFN2-xTB in this process instead of the worker (for geomeTRIC: the
-    same model where one exists in Python, as issue 13 asks)."""
+    same model where one exists in Python)."""
 
     def __init__(self, atoms):
         from tblite.ase import TBLite

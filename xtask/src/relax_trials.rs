@@ -11,8 +11,8 @@
 //! process (`xtask/peers/relax_trials.py`), so every code sees the same
 //! energies and forces; their wall time includes the pipe and Python. With
 //! GFN2-xTB (retinoic acid) geomeTRIC computes tblite's GFN2-xTB in Python
-//! instead (the same model where one exists in Python, as issue 13 asks),
-//! and ASE's BFGS is not run.
+//! instead (the same model where one exists in Python), and ASE's BFGS is
+//! not run.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
