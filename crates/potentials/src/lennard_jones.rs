@@ -2,7 +2,8 @@
 
 use atoms::Structure;
 
-use crate::pair::{self, DIRECT_LOOP_LIMIT, LANES, PairFunction};
+use crate::lanes::Lanes;
+use crate::pair::{self, DIRECT_LOOP_LIMIT, PairFunction};
 use crate::{Potential, PotentialError};
 
 /// Lennard-Jones: V(r) = 4ε[(σ/r)¹² − (σ/r)⁶], summed over all pairs.
@@ -125,15 +126,14 @@ impl PairFunction for LennardJonesFunction {
     }
 
     #[inline(always)]
-    fn evaluate_lanes(&self, r2: [f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
-        let inverse_r2: [f64; LANES] = std::array::from_fn(|l| 1.0 / r2[l]);
-        let s2: [f64; LANES] = std::array::from_fn(|l| self.sigma2 * inverse_r2[l]);
-        let s6: [f64; LANES] = std::array::from_fn(|l| s2[l] * s2[l] * s2[l]);
-        let s12: [f64; LANES] = std::array::from_fn(|l| s6[l] * s6[l]);
-        let energy = std::array::from_fn(|l| self.four_epsilon * (s12[l] - s6[l]) - self.shift);
-        let gradient_over_r = std::array::from_fn(|l| {
-            -self.four_epsilon * (12.0 * s12[l] - 6.0 * s6[l]) * inverse_r2[l]
-        });
+    fn evaluate_lanes<V: Lanes>(&self, r2: V) -> (V, V) {
+        let inverse_r2 = V::splat(1.0) / r2;
+        let s2 = V::splat(self.sigma2) * inverse_r2;
+        let s6 = s2 * s2 * s2;
+        let s12 = s6 * s6;
+        let energy = V::splat(self.four_epsilon) * (s12 - s6) - V::splat(self.shift);
+        let gradient_over_r =
+            V::splat(-self.four_epsilon) * (V::splat(12.0) * s12 - V::splat(6.0) * s6) * inverse_r2;
         (energy, gradient_over_r)
     }
 }
@@ -157,5 +157,28 @@ impl Potential for LennardJones {
 
     fn energy(&self, structure: &Structure) -> Result<f64, PotentialError> {
         self.sum(structure, None, DIRECT_LOOP_LIMIT)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The lane form of the pair function (in the direct loop, with
+        /// AVX2 where the CPU has it) gives the scalar form's energies and
+        /// forces to the bit, with and without the cutoff's shift.
+        #[test]
+        fn the_direct_loop_equals_the_plain_sum_to_the_bit(
+            positions in prop::collection::vec(prop::array::uniform3(-3.0..3.0f64), 1..24),
+            epsilon in 0.01..2.0f64,
+            sigma in 0.5..2.0f64,
+            cutoff in prop_oneof![Just(None), (1.0..4.0f64).prop_map(Some)],
+        ) {
+            let model = LennardJones { epsilon, sigma, cutoff };
+            let cutoff2 = cutoff.map_or(f64::INFINITY, |c| c * c);
+            pair::tests::check_direct_loop(&model.function(), &positions, cutoff2)?;
+        }
     }
 }

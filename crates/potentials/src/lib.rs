@@ -53,6 +53,7 @@ pub mod composite;
 pub mod config;
 pub mod emt;
 pub mod ipi;
+mod lanes;
 pub mod lennard_jones;
 pub mod morse;
 mod pair;

@@ -7,6 +7,9 @@ use atoms::Structure;
 
 use atoms::VerletList;
 
+#[cfg(target_arch = "x86_64")]
+use crate::lanes::Avx2;
+use crate::lanes::{LANES, Lanes, Portable};
 use crate::{PotentialError, check_buffer};
 
 /// Below this many atoms a non-periodic structure with a cutoff is summed by
@@ -24,12 +27,6 @@ thread_local! {
     static DIRECT: RefCell<Columns> = RefCell::new(Columns::default());
 }
 
-/// Pairs the direct loop handles side by side. The partial sums are kept per
-/// lane and added in a fixed order at the end, so the result does not depend
-/// on the instruction set the loop is compiled for (SSE2 or AVX: the same
-/// additions in the same order, no fused multiply-add).
-pub(crate) const LANES: usize = 4;
-
 /// Positions and forces as columns (x, y, z apart), so that the inner loop
 /// over j reads and writes contiguous memory and vectorizes.
 #[derive(Default)]
@@ -38,14 +35,8 @@ struct Columns {
     f: [Vec<f64>; 3],
 }
 
-/// `LANES` values from a slice of exactly that length.
-#[inline(always)]
-fn lanes(values: &[f64]) -> [f64; LANES] {
-    std::array::from_fn(|l| values[l])
-}
-
 /// The direct double loop with forces: energy returned, forces (eV/Å) into
-/// `forces`; on a CPU with AVX2 the same loop compiled for it (four lanes in
+/// `forces`; on a CPU with AVX2 the same loop in AVX2 vectors (four lanes in
 /// one instruction instead of two, the same result to the bit).
 fn direct_with_forces<F: PairFunction>(
     function: &F,
@@ -60,10 +51,10 @@ fn direct_with_forces<F: PairFunction>(
         // SAFETY: the CPU has AVX2, the only feature the function enables.
         return unsafe { direct_with_forces_avx2(function, positions, cutoff2, forces, columns) };
     }
-    direct_with_forces_lanes(function, positions, cutoff2, forces, columns)
+    direct_with_forces_lanes::<Portable, F>(function, positions, cutoff2, forces, columns)
 }
 
-/// [`direct_with_forces_lanes`] compiled with AVX2 enabled.
+/// [`direct_with_forces_lanes`] in AVX2 vectors.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn direct_with_forces_avx2<F: PairFunction>(
@@ -73,12 +64,19 @@ fn direct_with_forces_avx2<F: PairFunction>(
     forces: &mut [[f64; 3]],
     columns: &mut Columns,
 ) -> f64 {
-    direct_with_forces_lanes(function, positions, cutoff2, forces, columns)
+    direct_with_forces_lanes::<Avx2, F>(function, positions, cutoff2, forces, columns)
 }
 
-/// The direct double loop in [`LANES`] lanes, for any instruction set.
+/// The direct double loop in [`LANES`] lanes of `V`.
+///
+/// The columns are padded by `LANES − 1` entries, so that each row's last
+/// partial chunk goes through the same lane code as the others, its lanes
+/// past the last atom masked to contribute +0: a scalar remainder loop took
+/// about a quarter of the time at 38 atoms (one pair in twelve, at a quarter
+/// of the vector rate). Adding +0 leaves a sum's value unchanged, so the
+/// result is that of a remainder loop summing into the same lanes.
 #[inline(always)]
-fn direct_with_forces_lanes<F: PairFunction>(
+fn direct_with_forces_lanes<V: Lanes, F: PairFunction>(
     function: &F,
     positions: &[[f64; 3]],
     cutoff2: f64,
@@ -86,76 +84,68 @@ fn direct_with_forces_lanes<F: PairFunction>(
     columns: &mut Columns,
 ) -> f64 {
     let n = positions.len();
+    let padded = n + LANES - 1;
     for k in 0..3 {
         columns.x[k].clear();
         columns.x[k].extend(positions.iter().map(|p| p[k]));
+        columns.x[k].resize(padded, 0.0);
         columns.f[k].clear();
-        columns.f[k].resize(n, 0.0);
+        columns.f[k].resize(padded, 0.0);
     }
     let [x, y, z] = &columns.x;
+    let (x, y, z) = (x.as_slice(), y.as_slice(), z.as_slice());
     let [fx, fy, fz] = &mut columns.f;
-    let mut energy = [0.0; LANES];
+    let (fx, fy, fz) = (fx.as_mut_slice(), fy.as_mut_slice(), fz.as_mut_slice());
+    let lane_index = V::load(&std::array::from_fn(|l| l as f64));
+    let cutoff2 = V::splat(cutoff2);
+    let mut energy = V::splat(0.0);
     for i in 0..n {
-        let (xi, yi, zi) = (x[i], y[i], z[i]);
-        let mut fi = [[0.0; LANES]; 3];
+        let xi = [V::splat(x[i]), V::splat(y[i]), V::splat(z[i])];
         let start = i + 1;
-        let whole = start + (n - start) / LANES * LANES;
-        for j0 in (start..whole).step_by(LANES) {
-            let j = j0..j0 + LANES;
-            let (xj, yj, zj) = (
-                lanes(&x[j.clone()]),
-                lanes(&y[j.clone()]),
-                lanes(&z[j.clone()]),
-            );
-            let d: [[f64; LANES]; 3] = [
-                std::array::from_fn(|l| xj[l] - xi),
-                std::array::from_fn(|l| yj[l] - yi),
-                std::array::from_fn(|l| zj[l] - zi),
+        let whole = (n - start) / LANES;
+        let end = start + (n - start).div_ceil(LANES) * LANES;
+        let mut fi = [V::splat(0.0); 3];
+        let (xs, _) = x[start..end].as_chunks::<LANES>();
+        let (ys, _) = y[start..end].as_chunks::<LANES>();
+        let (zs, _) = z[start..end].as_chunks::<LANES>();
+        let (fxs, _) = fx[start..end].as_chunks_mut::<LANES>();
+        let (fys, _) = fy[start..end].as_chunks_mut::<LANES>();
+        let (fzs, _) = fz[start..end].as_chunks_mut::<LANES>();
+        let rows = xs.iter().zip(ys).zip(zs).zip(fxs).zip(fys).zip(fzs);
+        for (c, (((((xj, yj), zj), fxj), fyj), fzj)) in rows.enumerate() {
+            let d = [
+                V::load(xj) - xi[0],
+                V::load(yj) - xi[1],
+                V::load(zj) - xi[2],
             ];
-            let r2: [f64; LANES] =
-                std::array::from_fn(|l| d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l]);
-            let (mut e, mut g) = function.evaluate_lanes(r2);
-            for l in 0..LANES {
-                // A select, not a branch: the lanes stay in step.
-                let inside = r2[l] < cutoff2;
-                e[l] = if inside { e[l] } else { 0.0 };
-                g[l] = if inside { g[l] } else { 0.0 };
-            }
-            for l in 0..LANES {
-                energy[l] += e[l];
-            }
-            // F_i = (dE/dr)/r · (r_j − r_i); F_j the opposite.
-            for (k, column) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
-                let fj = &mut column[j.clone()];
-                for l in 0..LANES {
-                    fi[k][l] += g[l] * d[k][l];
-                    fj[l] -= g[l] * d[k][l];
-                }
-            }
-        }
-        for j in whole..n {
-            let lane = j - whole;
-            let d = [x[j] - xi, y[j] - yi, z[j] - zi];
             let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            if r2 >= cutoff2 {
-                continue;
+            let (e, g) = function.evaluate_lanes(r2);
+            // Selects, not branches: the lanes stay in step.
+            let (mut e, mut g) = (
+                e.keep_where_less(r2, cutoff2),
+                g.keep_where_less(r2, cutoff2),
+            );
+            if c >= whole {
+                let atoms_left = V::splat((n - start - c * LANES) as f64);
+                e = e.keep_where_less(lane_index, atoms_left);
+                g = g.keep_where_less(lane_index, atoms_left);
             }
-            let (e, g) = function.evaluate(r2);
-            energy[lane] += e;
-            for (k, column) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
-                fi[k][lane] += g * d[k];
-                column[j] -= g * d[k];
+            energy = energy + e;
+            // F_i = (dE/dr)/r · (r_j − r_i); F_j the opposite.
+            for (k, fj) in [fxj, fyj, fzj].into_iter().enumerate() {
+                let gd = g * d[k];
+                fi[k] = fi[k] + gd;
+                (V::load(fj) - gd).store(fj);
             }
         }
-        let f = [&mut *fx, &mut *fy, &mut *fz];
-        for (k, column) in f.into_iter().enumerate() {
-            column[i] += (fi[k][0] + fi[k][1]) + (fi[k][2] + fi[k][3]);
+        for (k, column) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
+            column[i] += fi[k].sum();
         }
     }
     for (i, force) in forces.iter_mut().enumerate() {
         *force = [fx[i], fy[i], fz[i]];
     }
-    (energy[0] + energy[1]) + (energy[2] + energy[3])
+    energy.sum()
 }
 
 /// A radial pair function.
@@ -164,18 +154,18 @@ pub(crate) trait PairFunction {
     /// the cutoff shift if there is one).
     fn evaluate(&self, r2: f64) -> (f64, f64);
 
-    /// [`PairFunction::evaluate`] on `LANES` squared distances at once; a
-    /// function overrides it with operation-by-operation array code, which
-    /// the compiler turns into vector instructions (lane by lane, the same
-    /// arithmetic as `evaluate`).
+    /// [`PairFunction::evaluate`] on [`LANES`] squared distances at once; a
+    /// function overrides it with the same arithmetic in `V`'s operations,
+    /// which run as vector instructions.
     #[inline(always)]
-    fn evaluate_lanes(&self, r2: [f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
+    fn evaluate_lanes<V: Lanes>(&self, r2: V) -> (V, V) {
+        let r2 = r2.to_array();
         let mut e = [0.0; LANES];
         let mut g = [0.0; LANES];
         for l in 0..LANES {
             (e[l], g[l]) = self.evaluate(r2[l]);
         }
-        (e, g)
+        (V::load(&e), V::load(&g))
     }
 }
 
@@ -345,7 +335,7 @@ pub(crate) fn check_parameter(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use proptest::prelude::*;
 
@@ -359,25 +349,83 @@ mod tests {
         }
     }
 
+    /// The direct loop written plainly: pair (i, j) summed into lane
+    /// (j − i − 1) mod [`LANES`], lanes added in the fixed tree at the end.
+    fn lane_by_lane<F: PairFunction>(
+        function: &F,
+        positions: &[[f64; 3]],
+        cutoff2: f64,
+        forces: &mut [[f64; 3]],
+    ) -> f64 {
+        let n = positions.len();
+        forces.fill([0.0; 3]);
+        let mut energy = [0.0; LANES];
+        for i in 0..n {
+            let mut fi = [[0.0; LANES]; 3];
+            for j in i + 1..n {
+                let lane = (j - i - 1) % LANES;
+                let d: [f64; 3] = std::array::from_fn(|k| positions[j][k] - positions[i][k]);
+                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                if r2 >= cutoff2 {
+                    continue;
+                }
+                let (e, g) = function.evaluate(r2);
+                energy[lane] += e;
+                for k in 0..3 {
+                    fi[k][lane] += g * d[k];
+                    forces[j][k] -= g * d[k];
+                }
+            }
+            for k in 0..3 {
+                forces[i][k] += Portable::load(&fi[k]).sum();
+            }
+        }
+        Portable::load(&energy).sum()
+    }
+
+    /// `lane_by_lane` against the dispatched and the portable loop, to the bit.
+    pub(crate) fn check_direct_loop<F: PairFunction>(
+        function: &F,
+        positions: &[[f64; 3]],
+        cutoff2: f64,
+    ) -> Result<(), TestCaseError> {
+        let n = positions.len();
+        let mut expected = vec![[0.0; 3]; n];
+        let e0 = lane_by_lane(function, positions, cutoff2, &mut expected);
+        let mut columns = Columns::default();
+        for portable in [false, true] {
+            let mut forces = vec![[0.0; 3]; n];
+            let e = if portable {
+                direct_with_forces_lanes::<Portable, _>(
+                    function,
+                    positions,
+                    cutoff2,
+                    &mut forces,
+                    &mut columns,
+                )
+            } else {
+                direct_with_forces(function, positions, cutoff2, &mut forces, &mut columns)
+            };
+            prop_assert_eq!(e.to_bits(), e0.to_bits(), "portable {}", portable);
+            for (a, b) in forces.iter().flatten().zip(expected.iter().flatten()) {
+                prop_assert_eq!(a.to_bits(), b.to_bits(), "portable {}", portable);
+            }
+        }
+        Ok(())
+    }
+
     proptest! {
         /// The loop the CPU's instruction set selects (AVX2 where there is
-        /// one) gives the portable loop's energy and forces to the bit, with
-        /// and without a cutoff, for every remainder of n modulo the lanes.
+        /// one) and the portable loop both give the plain lane-by-lane sum's
+        /// energy and forces to the bit, with and without a cutoff, for
+        /// every remainder of n modulo the lanes (the padded, masked last
+        /// chunk of each row).
         #[test]
-        fn the_dispatched_loop_equals_the_portable_one_to_the_bit(
+        fn the_dispatched_and_portable_loops_equal_the_plain_sum_to_the_bit(
             positions in prop::collection::vec(prop::array::uniform3(-3.0..3.0f64), 1..24),
             cutoff in prop_oneof![Just(f64::INFINITY), 1.0..3.0f64],
         ) {
-            let n = positions.len();
-            let (mut dispatched, mut portable) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n]);
-            let mut columns = Columns::default();
-            let cutoff2 = cutoff * cutoff;
-            let e1 = direct_with_forces(&Plain, &positions, cutoff2, &mut dispatched, &mut columns);
-            let e2 = direct_with_forces_lanes(&Plain, &positions, cutoff2, &mut portable, &mut columns);
-            prop_assert_eq!(e1.to_bits(), e2.to_bits());
-            for (a, b) in dispatched.iter().flatten().zip(portable.iter().flatten()) {
-                prop_assert_eq!(a.to_bits(), b.to_bits());
-            }
+            check_direct_loop(&Plain, &positions, cutoff * cutoff)?;
         }
     }
 }
