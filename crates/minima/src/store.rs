@@ -612,9 +612,22 @@ impl Comparer {
     /// permutation found, if within tolerance: the largest atom displacement
     /// for atom identity, the RMSD of the compared atoms for conformers (Å).
     pub fn superpose(&self, a: &Structure, b: &Structure) -> Option<f64> {
+        self.superpose_until(a, b, 0.25 * self.tolerance())
+    }
+
+    /// `true` when `a` and `b` superpose within tolerance: [`Comparer::superpose`]
+    /// `.is_some()`, with the search ended at the first acceptable match
+    /// instead of going on for a closer one.
+    pub fn superposes(&self, a: &Structure, b: &Structure) -> bool {
+        self.superpose_until(a, b, self.tolerance()).is_some()
+    }
+
+    /// The best deviation found by a search that ends at the first one
+    /// within `enough` (Å).
+    fn superpose_until(&self, a: &Structure, b: &Structure, enough: f64) -> Option<f64> {
         match &self.lattice {
-            None => self.superpose_gas(a, b),
-            Some(lattice) => self.superpose_periodic(lattice, a, b),
+            None => self.superpose_gas(a, b, enough),
+            Some(lattice) => self.superpose_periodic(lattice, a, b, enough),
         }
     }
 
@@ -626,7 +639,7 @@ impl Comparer {
         if !self.fingerprints_match(&self.fingerprint(a)?, &self.fingerprint(b)?) {
             return Ok(false);
         }
-        Ok(self.superpose(a, b).is_some())
+        Ok(self.superposes(a, b))
     }
 
     /// Assign the compared atoms of `moved` to those of `target` class by class
@@ -712,8 +725,13 @@ impl Comparer {
             .then_some(deviation)
     }
 
-    fn superpose_periodic(&self, lattice: &Lattice, a: &Structure, b: &Structure) -> Option<f64> {
-        let tolerance = self.tolerance();
+    fn superpose_periodic(
+        &self,
+        lattice: &Lattice,
+        a: &Structure,
+        b: &Structure,
+        enough: f64,
+    ) -> Option<f64> {
         if self.compared.is_empty() {
             return Some(0.0);
         }
@@ -747,7 +765,7 @@ impl Comparer {
                 .and_then(|m| self.accepted(&m))
             {
                 best = Some(best.map_or(deviation, |d: f64| d.min(deviation)));
-                if deviation <= 0.25 * tolerance {
+                if deviation <= enough {
                     break;
                 }
             }
@@ -756,8 +774,15 @@ impl Comparer {
     }
 
     /// Refine a starting rotation of centred `xa` onto centred `xb` by
-    /// alternating assignment and superposition; the best accepted deviation.
-    fn refine(&self, xa: &[[f64; 3]], xb: &[[f64; 3]], start: [[f64; 3]; 3]) -> Option<f64> {
+    /// alternating assignment and superposition; the best accepted
+    /// deviation, returned as soon as one is within `enough` (Å).
+    fn refine(
+        &self,
+        xa: &[[f64; 3]],
+        xb: &[[f64; 3]],
+        start: [[f64; 3]; 3],
+        enough: f64,
+    ) -> Option<f64> {
         let tolerance = self.tolerance();
         let mut rotation = start;
         let mut moved = xa.to_vec();
@@ -771,6 +796,9 @@ impl Comparer {
             let deviation = self.deviation(&matching);
             if let Some(d) = self.accepted(&matching) {
                 best = Some(best.map_or(d, |b: f64| b.min(d)));
+                if d <= enough {
+                    break;
+                }
             }
             if deviation > 3.0 * tolerance || previous.as_ref() == Some(&matching.pairs) {
                 break;
@@ -783,7 +811,7 @@ impl Comparer {
         best
     }
 
-    fn superpose_gas(&self, a: &Structure, b: &Structure) -> Option<f64> {
+    fn superpose_gas(&self, a: &Structure, b: &Structure, enough: f64) -> Option<f64> {
         let tolerance = self.tolerance();
         let atoms = &self.compared;
         let n = atoms.len();
@@ -808,7 +836,7 @@ impl Comparer {
             if let Some(d) = found {
                 best = Some(best.map_or(d, |b: f64| b.min(d)));
             }
-            best.is_some_and(|d| d <= 0.25 * tolerance)
+            best.is_some_and(|d| d <= enough)
         };
         let mirrors: &[f64] = if self.options.mirror_images {
             &[1.0, -1.0]
@@ -822,13 +850,13 @@ impl Comparer {
         };
         for &sign in mirrors {
             let xa = centred(a, sign);
-            if self.identity == Identity::Conformers {
-                // The atoms' own order: atoms keep their indices during a search.
-                let x: Vec<[f64; 3]> = atoms.iter().map(|&i| xa[i]).collect();
-                let y: Vec<[f64; 3]> = atoms.iter().map(|&i| xb[i]).collect();
-                if keep(self.refine(&xa, &xb, best_rotation(&x, &y))) {
-                    return best;
-                }
+            // The atoms' own order first: atoms keep their indices during a
+            // search, so a revisit matches at once, where the anchor search
+            // below may try many pairs of anchors first.
+            let x: Vec<[f64; 3]> = atoms.iter().map(|&i| xa[i]).collect();
+            let y: Vec<[f64; 3]> = atoms.iter().map(|&i| xb[i]).collect();
+            if keep(self.refine(&xa, &xb, best_rotation(&x, &y), enough)) {
+                return best;
             }
             // Anchors in a: the atom farthest from the centre, then the atom
             // farthest from the line through the centre and that atom.
@@ -846,23 +874,34 @@ impl Comparer {
                 .filter(|&i| i != first)
                 .max_by(|&i, &j| off_axis(xa[i]).total_cmp(&off_axis(xa[j])))
                 .unwrap_or(first);
-            let close = |x: f64, y: f64| (x - y).abs() <= slack;
+            // The anchor pairs (f, s) of b whose distances agree with a's
+            // within the slack, the closest agreement first: the true
+            // partners are usually among the first, while the order of
+            // atoms would try each shell's atoms in turn.
+            let (r_first, r_second) = (radius(xa[first]), radius(xa[second]));
+            let d_anchors = norm(sub(xa[second], xa[first]));
+            let mut anchors: Vec<(f64, usize, usize)> = Vec::new();
             for &f in atoms {
-                if self.class[f] != self.class[first] || !close(radius(xb[f]), radius(xa[first])) {
+                let df = (radius(xb[f]) - r_first).abs();
+                if self.class[f] != self.class[first] || df > slack {
                     continue;
                 }
                 for &s in atoms {
-                    if s == f
-                        || self.class[s] != self.class[second]
-                        || !close(radius(xb[s]), radius(xa[second]))
-                        || !close(norm(sub(xb[s], xb[f])), norm(sub(xa[second], xa[first])))
-                    {
+                    if s == f || self.class[s] != self.class[second] {
                         continue;
                     }
-                    let rotation = best_rotation(&[xa[first], xa[second]], &[xb[f], xb[s]]);
-                    if keep(self.refine(&xa, &xb, rotation)) {
-                        return best;
+                    let ds = (radius(xb[s]) - r_second).abs();
+                    let dfs = (norm(sub(xb[s], xb[f])) - d_anchors).abs();
+                    if ds <= slack && dfs <= slack {
+                        anchors.push((df.max(ds).max(dfs), f, s));
                     }
+                }
+            }
+            anchors.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+            for (_, f, s) in anchors {
+                let rotation = best_rotation(&[xa[first], xa[second]], &[xb[f], xb[s]]);
+                if keep(self.refine(&xa, &xb, rotation, enough)) {
+                    return best;
                 }
             }
         }
@@ -1060,8 +1099,7 @@ impl MinimaStore {
                 .fingerprints_match(fingerprint, &self.fingerprints[k])
                 && self
                     .comparer
-                    .superpose(structure, &self.minima[k].structure)
-                    .is_some()
+                    .superposes(structure, &self.minima[k].structure)
         })
     }
 
