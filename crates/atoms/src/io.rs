@@ -1301,99 +1301,185 @@ fn write_frame(text: &mut String, s: &Structure) {
     let _ = writeln!(text, "{n}");
     let _ = writeln!(text, "{}", comment.join(" "));
     for i in 0..n {
-        let mut fields: Vec<String> = Vec::with_capacity(8);
-        fields.push(format!("{:<2}", s.element(i).symbol));
+        let _ = write!(text, "{:<2}", s.element(i).symbol);
         for &x in &s.positions[i] {
-            fields.push(column_real(x));
+            text.push(' ');
+            write_column_real(text, x);
         }
         if any_fixed {
-            fields.push(column_bool(!s.fixed[i]));
+            text.push(' ');
+            text.push_str(column_bool(!s.fixed[i]));
         }
         if any_tag {
-            fields.push(format!("{:>8}", s.tags[i]));
+            let _ = write!(text, " {:>8}", s.tags[i]);
         }
         for array in s.arrays.values() {
             let columns = array.columns();
             let range = i * columns..(i + 1) * columns;
             match array {
                 PerAtom::Real { values, .. } => {
-                    fields.extend(values[range].iter().map(|&x| column_real(x)));
+                    for &x in &values[range] {
+                        text.push(' ');
+                        write_column_real(text, x);
+                    }
                 }
                 PerAtom::Int { values, .. } => {
-                    fields.extend(values[range].iter().map(|x| format!("{x:>8}")));
+                    for x in &values[range] {
+                        let _ = write!(text, " {x:>8}");
+                    }
                 }
                 PerAtom::Bool { values, .. } => {
-                    fields.extend(values[range].iter().map(|&b| column_bool(b)));
+                    for &b in &values[range] {
+                        text.push(' ');
+                        text.push_str(column_bool(b));
+                    }
                 }
                 PerAtom::Str { values, .. } => {
-                    fields.extend(values[range].iter().map(|v| format!("{v:<2}")));
+                    for v in &values[range] {
+                        let _ = write!(text, " {v:<2}");
+                    }
                 }
             }
         }
-        let _ = writeln!(text, "{}", fields.join(" "));
+        text.push('\n');
     }
 }
 
-/// A real column as ASE's `%16.8f`, or in full when eight decimals would not read back exactly.
-fn column_real(x: f64) -> String {
-    if x.is_finite() && x.abs() < 1e8 {
-        let fixed = format!("{x:.8}");
-        if fixed
+/// A real column as ASE's `%16.8f`, or in full when eight decimals would
+/// not read back exactly, appended to `text`.
+fn write_column_real(text: &mut String, x: f64) {
+    let digits = ShortestDigits::of(x);
+    let fixed = match &digits {
+        // Below 1e7 half an ulp is under 1e-9, so eight decimals read back
+        // exactly just when the shortest digits end by the eighth decimal
+        // (and then they are those digits): no parse needed.
+        Some(d) if x.abs() < 1e7 => d.fraction_digits() <= 8,
+        Some(_) if x.abs() < 1e8 => format!("{x:.8}")
             .parse::<f64>()
-            .is_ok_and(|y| y.to_bits() == x.to_bits())
-        {
-            return format!("{fixed:>16}");
-        }
+            .is_ok_and(|y| y.to_bits() == x.to_bits()),
+        _ => false,
+    };
+    if fixed {
+        let _ = write!(text, "{x:>16.8}");
+        return;
     }
-    format!("{:>16}", python_repr(x))
+    let start = text.len();
+    write_python_repr(text, x, digits.as_ref());
+    let width = text.len() - start;
+    if width < 16 {
+        text.insert_str(start, &" ".repeat(16 - width));
+    }
 }
 
 /// A logical column as ASE's `' %.1s'`.
-fn column_bool(b: bool) -> String {
-    if b { " T".into() } else { " F".into() }
+fn column_bool(b: bool) -> &'static str {
+    if b { " T" } else { " F" }
+}
+
+/// The shortest digits that read back to a finite number, as `{:e}` gives
+/// them: `-1.2345e-5` is sign `-`, digits `12345`, exponent −5.
+struct ShortestDigits {
+    negative: bool,
+    /// ASCII digits, the first nonzero unless the number is zero.
+    digits: [u8; 24],
+    len: usize,
+    /// Decimal exponent of the first digit.
+    exponent: i32,
+}
+
+impl ShortestDigits {
+    /// The digits of `x`; `None` for NaN and infinities.
+    fn of(x: f64) -> Option<Self> {
+        if !x.is_finite() {
+            return None;
+        }
+        let mut buffer = [0u8; 32];
+        let mut cursor = io::Cursor::new(&mut buffer[..]);
+        // Shortest round-trip digits: at most 17, with sign, dot and
+        // exponent within the buffer.
+        write!(cursor, "{x:e}").ok()?;
+        let written = cursor.position() as usize;
+        let text = std::str::from_utf8(&buffer[..written]).ok()?;
+        let (mantissa, exponent) = text.split_once('e')?;
+        let (negative, mantissa) = match mantissa.strip_prefix('-') {
+            Some(rest) => (true, rest),
+            None => (false, mantissa),
+        };
+        let mut digits = [0u8; 24];
+        let mut len = 0;
+        for byte in mantissa.bytes().filter(|b| b.is_ascii_digit()) {
+            *digits.get_mut(len)? = byte;
+            len += 1;
+        }
+        Some(Self {
+            negative,
+            digits,
+            len,
+            exponent: exponent.parse().ok()?,
+        })
+    }
+
+    /// The digits as text.
+    fn text(&self) -> &str {
+        // Only ASCII digits are stored.
+        std::str::from_utf8(&self.digits[..self.len]).unwrap_or("0")
+    }
+
+    /// How many digits come after the decimal point in positional notation.
+    fn fraction_digits(&self) -> i64 {
+        (self.len as i64 - 1 - i64::from(self.exponent)).max(0)
+    }
 }
 
 /// `x` as Python's `repr(float)`: the shortest digits that read back to `x`,
 /// positional for exponents −4 to 15 and `1e-05`-style otherwise.
 pub(crate) fn python_repr(x: f64) -> String {
-    if x.is_nan() {
-        return "nan".into();
-    }
-    if x.is_infinite() {
-        return if x > 0.0 { "inf".into() } else { "-inf".into() };
-    }
-    // `{:e}` gives the shortest round-trip digits as d.ddde±x.
-    let scientific = format!("{x:e}");
-    let (mantissa, exponent) = scientific.split_once('e').unwrap_or((&scientific, "0"));
-    let exponent: i32 = exponent.parse().unwrap_or(0);
-    let (sign, mantissa) = match mantissa.strip_prefix('-') {
-        Some(rest) => ("-", rest),
-        None => ("", mantissa),
+    let mut text = String::with_capacity(24);
+    write_python_repr(&mut text, x, ShortestDigits::of(x).as_ref());
+    text
+}
+
+/// [`python_repr`] appended to `text`, from `x`'s digits (`None`: not finite).
+fn write_python_repr(text: &mut String, x: f64, digits: Option<&ShortestDigits>) {
+    let Some(d) = digits else {
+        text.push_str(if x.is_nan() {
+            "nan"
+        } else if x > 0.0 {
+            "inf"
+        } else {
+            "-inf"
+        });
+        return;
     };
-    let digits: String = mantissa.chars().filter(|c| *c != '.').collect();
+    if d.negative {
+        text.push('-');
+    }
+    let (all, exponent) = (d.text(), d.exponent);
     if (-4..16).contains(&exponent) {
         if exponent >= 0 {
             let integer_digits = exponent as usize + 1;
-            if digits.len() <= integer_digits {
-                let zeros = "0".repeat(integer_digits - digits.len());
-                format!("{sign}{digits}{zeros}.0")
+            if all.len() <= integer_digits {
+                text.push_str(all);
+                text.extend(std::iter::repeat_n('0', integer_digits - all.len()));
+                text.push_str(".0");
             } else {
-                let (integer, fraction) = digits.split_at(integer_digits);
-                format!("{sign}{integer}.{fraction}")
+                let (integer, fraction) = all.split_at(integer_digits);
+                let _ = write!(text, "{integer}.{fraction}");
             }
         } else {
-            let zeros = "0".repeat((-exponent - 1) as usize);
-            format!("{sign}0.{zeros}{digits}")
+            text.push_str("0.");
+            text.extend(std::iter::repeat_n('0', (-exponent - 1) as usize));
+            text.push_str(all);
         }
     } else {
-        let (first, rest) = digits.split_at(1);
-        let mantissa = if rest.is_empty() {
-            first.to_string()
-        } else {
-            format!("{first}.{rest}")
-        };
+        let (first, rest) = all.split_at(1);
+        text.push_str(first);
+        if !rest.is_empty() {
+            text.push('.');
+            text.push_str(rest);
+        }
         let exponent_sign = if exponent < 0 { '-' } else { '+' };
-        format!("{sign}{mantissa}e{exponent_sign}{:02}", exponent.abs())
+        let _ = write!(text, "e{exponent_sign}{:02}", exponent.abs());
     }
 }
 
@@ -1505,6 +1591,94 @@ fn quote_if_needed(s: &str, is_key: bool) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// The column as it was first written: `%.8f` parsed back to test it.
+    fn reference_column_real(x: f64) -> String {
+        if x.is_finite() && x.abs() < 1e8 {
+            let fixed = format!("{x:.8}");
+            if fixed
+                .parse::<f64>()
+                .is_ok_and(|y| y.to_bits() == x.to_bits())
+            {
+                return format!("{fixed:>16}");
+            }
+        }
+        format!("{:>16}", reference_python_repr(x))
+    }
+
+    /// Python's repr as first written, from `{:e}` by string operations.
+    fn reference_python_repr(x: f64) -> String {
+        if x.is_nan() {
+            return "nan".into();
+        }
+        if x.is_infinite() {
+            return if x > 0.0 { "inf".into() } else { "-inf".into() };
+        }
+        // `{:e}` gives the shortest round-trip digits as d.ddde±x.
+        let scientific = format!("{x:e}");
+        let (mantissa, exponent) = scientific.split_once('e').unwrap_or((&scientific, "0"));
+        let exponent: i32 = exponent.parse().unwrap_or(0);
+        let (sign, mantissa) = match mantissa.strip_prefix('-') {
+            Some(rest) => ("-", rest),
+            None => ("", mantissa),
+        };
+        let digits: String = mantissa.chars().filter(|c| *c != '.').collect();
+        if (-4..16).contains(&exponent) {
+            if exponent >= 0 {
+                let integer_digits = exponent as usize + 1;
+                if digits.len() <= integer_digits {
+                    let zeros = "0".repeat(integer_digits - digits.len());
+                    format!("{sign}{digits}{zeros}.0")
+                } else {
+                    let (integer, fraction) = digits.split_at(integer_digits);
+                    format!("{sign}{integer}.{fraction}")
+                }
+            } else {
+                let zeros = "0".repeat((-exponent - 1) as usize);
+                format!("{sign}0.{zeros}{digits}")
+            }
+        } else {
+            let (first, rest) = digits.split_at(1);
+            let mantissa = if rest.is_empty() {
+                first.to_string()
+            } else {
+                format!("{first}.{rest}")
+            };
+            let exponent_sign = if exponent < 0 { '-' } else { '+' };
+            format!("{sign}{mantissa}e{exponent_sign}{:02}", exponent.abs())
+        }
+    }
+
+    /// Doubles of every kind a column meets: positions with few decimals
+    /// (read back in eight), full-precision ones, tiny, huge, zeros.
+    fn column_values() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<f64>(),
+            (-1e9..1e9f64),
+            (-100.0..100.0f64),
+            ((-1e6..1e6f64), 0..10i32)
+                .prop_map(|(x, k)| (x * 10f64.powi(k)).round() / 10f64.powi(k)),
+            ((-1e8..1e8f64), 0..9i32)
+                .prop_map(|(x, k)| (x * 10f64.powi(k)).round() / 10f64.powi(k)),
+            Just(0.0),
+            Just(-0.0),
+            Just(1e-300),
+            Just(6.7e7 + 0.123456789),
+        ]
+    }
+
+    proptest! {
+        /// The column and the repr give the first implementations' text
+        /// (which parsed `%.8f` back to decide) for every double.
+        #[test]
+        fn columns_and_repr_equal_the_parsing_implementations(x in column_values()) {
+            let mut column = String::new();
+            write_column_real(&mut column, x);
+            prop_assert_eq!(column, reference_column_real(x));
+            prop_assert_eq!(python_repr(x), reference_python_repr(x));
+        }
+    }
 
     #[test]
     fn python_repr_matches_python() {
