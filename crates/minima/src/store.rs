@@ -547,36 +547,44 @@ impl Comparer {
     /// atoms (for atom identity all pairs but those of two fixed atoms).
     pub fn fingerprint(&self, structure: &Structure) -> Result<Fingerprint, StoreError> {
         self.check_atoms(structure)?;
-        let mut lists: std::collections::BTreeMap<(u8, u8), Vec<f64>> = Default::default();
         let n = structure.len();
         let all: Vec<usize> = (0..n).collect();
         let atoms = match self.identity {
             Identity::Atoms => &all,
             Identity::Conformers => &self.compared,
         };
+        // A few element pairs at most, so a list searched in order; the
+        // first list gets room for every pair (one element: no regrowth).
+        let mut lists: Vec<((u8, u8), Vec<f64>)> = Vec::new();
+        let pairs = atoms.len() * atoms.len().saturating_sub(1) / 2;
         for (a, &i) in atoms.iter().enumerate() {
             for &j in &atoms[a + 1..] {
                 if self.fixed[i] && self.fixed[j] && self.identity == Identity::Atoms {
                     continue;
                 }
                 let (zi, zj) = (self.numbers[i], self.numbers[j]);
+                let key = (zi.min(zj), zi.max(zj));
                 let d = norm(geometry::displacement(
                     self.lattice.as_ref(),
                     structure.positions[i],
                     structure.positions[j],
                 ));
-                lists.entry((zi.min(zj), zi.max(zj))).or_default().push(d);
+                match lists.iter_mut().find(|(k, _)| *k == key) {
+                    Some((_, list)) => list.push(d),
+                    None => {
+                        let mut list = Vec::with_capacity(if lists.is_empty() { pairs } else { 0 });
+                        list.push(d);
+                        lists.push((key, list));
+                    }
+                }
             }
         }
-        let lists = lists
-            .into_iter()
-            .map(|(key, mut list)| {
-                // Values equal under total_cmp have the same bits, so the
-                // unstable sort (no scratch allocation) gives the same list.
-                list.sort_unstable_by(f64::total_cmp);
-                (key, list)
-            })
-            .collect();
+        lists.sort_unstable_by_key(|(key, _)| *key);
+        for (_, list) in &mut lists {
+            // Values equal under total_cmp have the same bits, so the
+            // unstable sort (no scratch allocation) gives the same list.
+            list.sort_unstable_by(f64::total_cmp);
+        }
         Ok(Fingerprint { lists })
     }
 
