@@ -14,7 +14,9 @@
 //! A pair with non-positive curvature sᵀy (uphill curvature, which would make
 //! H indefinite) also drops the memory, as does a direction that is not downhill.
 
-use super::{Objective, Point, RelaxError, RelaxOptions, dot, dot_lanes, largest_atom_norm};
+use super::{
+    Objective, Point, RelaxError, RelaxOptions, dot, dot_lanes, dot_pair, largest_atom_norm,
+};
 
 /// How often a rejected step is shortened tenfold before the memory is dropped.
 const BACKTRACKS: usize = 5;
@@ -37,6 +39,9 @@ pub(super) struct Lbfgs {
     rho: Vec<f64>,
     /// yᵀy of each pair (kept from [`Lbfgs::remember`] for the scale γ).
     yy: Vec<f64>,
+    /// s_{p−1}ᵀy_p of each pair p with the pair stored before it (the
+    /// recursion takes two pairs per pass with it; unused for the oldest).
+    cross: Vec<f64>,
     /// Index of the oldest pair and number of stored pairs.
     oldest: usize,
     stored: usize,
@@ -57,6 +62,7 @@ impl Lbfgs {
             y: vec![vec![0.0; n]; memory],
             rho: vec![0.0; memory],
             yy: vec![0.0; memory],
+            cross: vec![0.0; memory],
             oldest: 0,
             stored: 0,
             coefficients: vec![0.0; memory],
@@ -78,6 +84,15 @@ impl Lbfgs {
     /// `direction` ← −H g by the two-loop recursion.
     fn compute_direction(&mut self, gradient: &[f64]) {
         #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            #[allow(unsafe_code)]
+            // SAFETY: the CPU has AVX-512F, the only feature the function enables.
+            unsafe {
+                self.compute_direction_avx512(gradient)
+            };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             #[allow(unsafe_code)]
             // SAFETY: the CPU has AVX2, the only feature the function enables.
@@ -89,6 +104,14 @@ impl Lbfgs {
         self.compute_direction_lanes(gradient);
     }
 
+    /// [`Lbfgs::compute_direction_lanes`] compiled with AVX-512F enabled
+    /// (eight lanes per instruction, the same result to the bit).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn compute_direction_avx512(&mut self, gradient: &[f64]) {
+        self.compute_direction_lanes(gradient);
+    }
+
     /// [`Lbfgs::compute_direction_lanes`] compiled with AVX2 enabled (four
     /// lanes per instruction instead of two, the same result to the bit).
     #[cfg(target_arch = "x86_64")]
@@ -97,33 +120,70 @@ impl Lbfgs {
         self.compute_direction_lanes(gradient);
     }
 
-    /// The two-loop recursion, for any instruction set.
+    /// The two-loop recursion, two pairs per pass over the vectors, for
+    /// any instruction set.
+    ///
+    /// Each pair's coefficient waits for the dot product of the pair
+    /// before it, so one pair per pass makes the recursion a chain of 2m
+    /// dot products and their sums across lanes. Two consecutive pairs p−1,
+    /// p share a pass: in the first loop s_{p−1}ᵀ(q − α_p y_p) is
+    /// s_{p−1}ᵀq − α_p s_{p−1}ᵀy_p, in the second y_pᵀ(r + c s_{p−1}) is
+    /// y_pᵀr + c s_{p−1}ᵀy_p, with s_{p−1}ᵀy_p kept from when pair p was
+    /// stored ([`Lbfgs::remember`]). The same arithmetic, rounded
+    /// differently in those two terms; the chain is half as long.
     #[inline(always)]
     fn compute_direction_lanes(&mut self, gradient: &[f64]) {
         let q = &mut self.direction;
         q.copy_from_slice(gradient);
-        for k in (0..self.stored).rev() {
-            let slot = (self.oldest + k) % self.memory;
-            let a = self.rho[slot] * dot_lanes(&self.s[slot], q);
-            self.coefficients[slot] = a;
-            for (qi, yi) in q.iter_mut().zip(&self.y[slot]) {
+        let (memory, oldest) = (self.memory, self.oldest);
+        let slot = move |k: usize| (oldest + k) % memory;
+        let mut k = self.stored;
+        while k >= 2 {
+            let (newer, older) = (slot(k - 1), slot(k - 2));
+            let (dn, dold) = dot_pair(&self.s[newer], &self.s[older], q);
+            let an = self.rho[newer] * dn;
+            let ao = self.rho[older] * (dold - an * self.cross[newer]);
+            self.coefficients[newer] = an;
+            self.coefficients[older] = ao;
+            for (qi, (yn, yo)) in q.iter_mut().zip(self.y[newer].iter().zip(&self.y[older])) {
+                *qi = (*qi - an * yn) - ao * yo;
+            }
+            k -= 2;
+        }
+        if k == 1 {
+            let oldest = slot(0);
+            let a = self.rho[oldest] * dot_lanes(&self.s[oldest], q);
+            self.coefficients[oldest] = a;
+            for (qi, yi) in q.iter_mut().zip(&self.y[oldest]) {
                 *qi -= a * yi;
             }
         }
         let gamma = if self.stored > 0 {
-            let newest = (self.oldest + self.stored - 1) % self.memory;
+            let newest = slot(self.stored - 1);
             // sᵀy / yᵀy = 1 / (ρ yᵀy), yᵀy kept from when the pair was stored.
             1.0 / (self.rho[newest] * self.yy[newest])
         } else {
             self.initial_inverse_curvature
         };
         q.iter_mut().for_each(|qi| *qi *= gamma);
-        for k in 0..self.stored {
-            let slot = (self.oldest + k) % self.memory;
-            let b = self.rho[slot] * dot_lanes(&self.y[slot], q);
-            let a = self.coefficients[slot];
-            for (qi, si) in q.iter_mut().zip(&self.s[slot]) {
-                *qi += (a - b) * si;
+        let mut k = 0;
+        while k + 2 <= self.stored {
+            let (first, second) = (slot(k), slot(k + 1));
+            let (d1, d2) = dot_pair(&self.y[first], &self.y[second], q);
+            let c1 = self.coefficients[first] - self.rho[first] * d1;
+            let b2 = self.rho[second] * (d2 + c1 * self.cross[second]);
+            let c2 = self.coefficients[second] - b2;
+            for (qi, (s1, s2)) in q.iter_mut().zip(self.s[first].iter().zip(&self.s[second])) {
+                *qi = (*qi + c1 * s1) + c2 * s2;
+            }
+            k += 2;
+        }
+        if k < self.stored {
+            let newest = slot(k);
+            let b = self.rho[newest] * dot_lanes(&self.y[newest], q);
+            let c = self.coefficients[newest] - b;
+            for (qi, si) in q.iter_mut().zip(&self.s[newest]) {
+                *qi += c * si;
             }
         }
         q.iter_mut().for_each(|qi| *qi = -*qi);
@@ -156,6 +216,10 @@ impl Lbfgs {
         if curvature > 1e-12 * scale && curvature.is_finite() {
             self.rho[slot] = 1.0 / curvature;
             self.yy[slot] = yy;
+            if self.stored > 0 {
+                let previous = self.slot(self.stored - 1);
+                self.cross[slot] = dot(&self.s[previous], &self.y[slot]);
+            }
             self.stored += 1;
         } else {
             self.forget();
@@ -251,34 +315,117 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// The two-loop recursion one pair per pass, as Nocedal wrote it.
+    fn plain_direction(lbfgs: &Lbfgs, gradient: &[f64]) -> Vec<f64> {
+        let slot = |k: usize| (lbfgs.oldest + k) % lbfgs.memory;
+        let mut q = gradient.to_vec();
+        let mut alpha = vec![0.0; lbfgs.memory];
+        for k in (0..lbfgs.stored).rev() {
+            let p = slot(k);
+            alpha[p] = lbfgs.rho[p] * dot(&lbfgs.s[p], &q);
+            q.iter_mut()
+                .zip(&lbfgs.y[p])
+                .for_each(|(qi, yi)| *qi -= alpha[p] * yi);
+        }
+        let gamma = if lbfgs.stored > 0 {
+            let p = slot(lbfgs.stored - 1);
+            1.0 / (lbfgs.rho[p] * lbfgs.yy[p])
+        } else {
+            lbfgs.initial_inverse_curvature
+        };
+        q.iter_mut().for_each(|qi| *qi *= gamma);
+        for k in 0..lbfgs.stored {
+            let p = slot(k);
+            let beta = lbfgs.rho[p] * dot(&lbfgs.y[p], &q);
+            q.iter_mut()
+                .zip(&lbfgs.s[p])
+                .for_each(|(qi, si)| *qi += (alpha[p] - beta) * si);
+        }
+        q.iter().map(|qi| -qi).collect()
+    }
+
+    /// An L-BFGS memory filled with `pairs` as `remember` stores them
+    /// (ρ, yᵀy and the cross products), the ring buffer wrapped.
+    fn filled(pairs: &[(Vec<f64>, Vec<f64>)], memory: usize, n: usize) -> Lbfgs {
+        let options = RelaxOptions {
+            memory,
+            ..RelaxOptions::default()
+        };
+        let mut lbfgs = Lbfgs::new(&options, n);
+        for (k, (s, y)) in pairs.iter().enumerate() {
+            let slot = k % lbfgs.memory;
+            lbfgs.s[slot].clone_from(s);
+            lbfgs.y[slot].clone_from(y);
+            lbfgs.rho[slot] = 1.0 / (dot(s, y).abs() + 0.1);
+            lbfgs.yy[slot] = dot(y, y);
+            if k > 0 {
+                lbfgs.cross[slot] = dot(&pairs[k - 1].0, y);
+            }
+        }
+        lbfgs.stored = pairs.len().min(lbfgs.memory);
+        lbfgs.oldest = pairs.len().saturating_sub(lbfgs.memory) % lbfgs.memory;
+        lbfgs
+    }
+
     proptest! {
-        /// The two-loop recursion the CPU's instruction set selects (AVX2
-        /// where there is one) gives the portable one's direction to the bit.
+        /// Two pairs per pass give the one-pair-per-pass recursion's
+        /// direction to rounding, for every count of pairs (odd and even)
+        /// and with the ring buffer wrapped.
         #[test]
-        fn the_dispatched_recursion_equals_the_portable_one_to_the_bit(
+        fn the_recursion_in_pairs_equals_the_plain_one(
+            pairs in prop::collection::vec(
+                (prop::collection::vec(-1.0..1.0f64, 37), prop::collection::vec(-1.0..1.0f64, 37)),
+                0..12,
+            ),
+            gradient in prop::collection::vec(-1.0..1.0f64, 37),
+            memory in 1..8usize,
+        ) {
+            let mut lbfgs = filled(&pairs, memory, gradient.len());
+            let expected = plain_direction(&lbfgs, &gradient);
+            lbfgs.compute_direction(&gradient);
+            let scale = expected.iter().fold(1e-300f64, |m, x| m.max(x.abs()));
+            for (a, b) in lbfgs.direction.iter().zip(&expected) {
+                prop_assert!((a - b).abs() <= 1e-9 * scale, "{} against {}", a, b);
+            }
+        }
+    }
+
+    proptest! {
+        /// The AVX-512F and AVX2 builds of the two-loop recursion (each
+        /// where the CPU has it) give the portable one's direction to the bit.
+        #[test]
+        fn the_vector_builds_of_the_recursion_equal_the_portable_one_to_the_bit(
             pairs in prop::collection::vec(
                 (prop::collection::vec(-1.0..1.0f64, 37), prop::collection::vec(-1.0..1.0f64, 37)),
                 0..8,
             ),
             gradient in prop::collection::vec(-1.0..1.0f64, 37),
         ) {
-            let options = RelaxOptions { memory: 5, ..RelaxOptions::default() };
-            let mut lbfgs = Lbfgs::new(&options, gradient.len());
-            // More pairs than the memory: the ring buffer wraps.
-            for (k, (s, y)) in pairs.iter().enumerate() {
-                let slot = k % lbfgs.memory;
-                lbfgs.s[slot].clone_from(s);
-                lbfgs.y[slot].clone_from(y);
-                lbfgs.rho[slot] = 1.0 / (dot(s, y).abs() + 0.1);
-                lbfgs.yy[slot] = dot(y, y);
-            }
-            lbfgs.stored = pairs.len().min(lbfgs.memory);
-            lbfgs.oldest = pairs.len().saturating_sub(lbfgs.memory) % lbfgs.memory;
-            lbfgs.compute_direction(&gradient);
-            let dispatched = lbfgs.direction.clone();
+            let mut lbfgs = filled(&pairs, 5, gradient.len());
             lbfgs.compute_direction_lanes(&gradient);
-            for (a, b) in dispatched.iter().zip(&lbfgs.direction) {
-                prop_assert_eq!(a.to_bits(), b.to_bits());
+            let portable = lbfgs.direction.clone();
+            let mut builds = vec![];
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    #[allow(unsafe_code)]
+                    // SAFETY: the CPU has AVX-512F.
+                    unsafe { lbfgs.compute_direction_avx512(&gradient) };
+                    builds.push(("avx512f", lbfgs.direction.clone()));
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    #[allow(unsafe_code)]
+                    // SAFETY: the CPU has AVX2.
+                    unsafe { lbfgs.compute_direction_avx2(&gradient) };
+                    builds.push(("avx2", lbfgs.direction.clone()));
+                }
+            }
+            lbfgs.compute_direction(&gradient);
+            builds.push(("dispatched", lbfgs.direction.clone()));
+            for (build, direction) in builds {
+                for (a, b) in direction.iter().zip(&portable) {
+                    prop_assert_eq!(a.to_bits(), b.to_bits(), "{}", build);
+                }
             }
         }
     }

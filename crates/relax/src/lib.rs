@@ -830,6 +830,43 @@ fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
     for (l, (x, y)) in a[whole..].iter().zip(&b[whole..]).enumerate() {
         sums[l] += x * y;
     }
+    lane_tree(sums)
+}
+
+/// (aᵀq, bᵀq) in one pass over q, each with [`dot`]'s partial sums and tree,
+/// so each equals [`dot`] to the bit.
+#[inline(always)]
+fn dot_pair(a: &[f64], b: &[f64], q: &[f64]) -> (f64, f64) {
+    let n = a.len().min(b.len()).min(q.len());
+    let (a, b, q) = (&a[..n], &b[..n], &q[..n]);
+    let mut sa = [0.0; DOT_LANES];
+    let mut sb = [0.0; DOT_LANES];
+    let whole = n / DOT_LANES * DOT_LANES;
+    for ((x, y), z) in a[..whole]
+        .chunks_exact(DOT_LANES)
+        .zip(b[..whole].chunks_exact(DOT_LANES))
+        .zip(q[..whole].chunks_exact(DOT_LANES))
+    {
+        for l in 0..DOT_LANES {
+            sa[l] += x[l] * z[l];
+            sb[l] += y[l] * z[l];
+        }
+    }
+    for (l, ((x, y), z)) in a[whole..]
+        .iter()
+        .zip(&b[whole..])
+        .zip(&q[whole..])
+        .enumerate()
+    {
+        sa[l] += x * z;
+        sb[l] += y * z;
+    }
+    (lane_tree(sa), lane_tree(sb))
+}
+
+/// The partial sums of a dot product added in [`dot`]'s fixed tree.
+#[inline(always)]
+fn lane_tree(mut sums: [f64; DOT_LANES]) -> f64 {
     let mut width = DOT_LANES;
     while width > 1 {
         width /= 2;
