@@ -1,6 +1,7 @@
 """Basin hopping on LJ clusters with pele (C++ LJ and L-BFGS under its Python loop).
 
-Arguments: extended XYZ start (reduced units), steps, kT, step width, fmax.
+Arguments: extended XYZ start (reduced units), steps, kT, step width, fmax,
+and optionally the seed of numpy's random numbers (default 1).
 pele's BasinHopping with its defaults: RandomDisplacement (every coordinate
 uniform in [-dr, dr]), Metropolis against the current (Markov) energy, no
 minima database, quenches by lbfgs_cpp (M = 4) to an RMS gradient below
@@ -67,6 +68,7 @@ def main():
         lj_batch(read_positions(path), int(sys.argv[3]))
         return
     steps, kt, dr, fmax = int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5])
+    seed = int(sys.argv[6]) if len(sys.argv) > 6 else 1
     x = read_positions(path)
     potential = LJ()
     tol = fmax / 3 ** 0.5
@@ -80,7 +82,7 @@ def main():
             unconverged[0] += 1
         return result
 
-    np.random.seed(1)
+    np.random.seed(seed)
     t0 = time.perf_counter()
     hopping = BasinHopping(x.copy(), potential, RandomDisplacement(stepsize=dr), temperature=kt,
                            quench=quench, outstream=None)

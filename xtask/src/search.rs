@@ -203,16 +203,19 @@ fn lj_search(
     walkers: usize,
     extra: Option<&mut dyn Observer>,
 ) -> Result<Measured> {
-    lj_search_with(start, steps, fmax, walkers, None, extra)
+    lj_search_with(start, steps, fmax, walkers, None, 1, extra)
 }
 
-/// [`lj_search`] with L-BFGS keeping `memory` pairs instead of the default.
+/// [`lj_search`] with L-BFGS keeping `memory` pairs instead of the
+/// default, and the search's `seed`.
+#[allow(clippy::too_many_arguments)]
 fn lj_search_with(
     start: &Structure,
     steps: u64,
     fmax: f64,
     walkers: usize,
     memory: Option<usize>,
+    seed: u64,
     extra: Option<&mut dyn Observer>,
 ) -> Result<Measured> {
     let lj = LennardJones::default();
@@ -229,7 +232,7 @@ fn lj_search_with(
         dissociation_check: false,
         accept_dissociated: true,
         new_contacts: search::NewContacts::Reject,
-        seed: 1,
+        seed,
     };
     let dir = scratch_dir("search-scratch")?;
     let began = Instant::now();
@@ -270,6 +273,11 @@ fn lj_search_with(
 
 /// pele's search on the start in `path`: (steps/s, lowest, relaxation steps per step).
 fn pele_search(path: &Path, steps: u64) -> Result<(String, f64, f64, f64)> {
+    pele_search_seeded(path, steps, 1)
+}
+
+/// [`pele_search`] with numpy's random numbers seeded by `seed`.
+fn pele_search_seeded(path: &Path, steps: u64, seed: u64) -> Result<(String, f64, f64, f64)> {
     let out = run_peer(
         "search_pele.py",
         &[
@@ -278,6 +286,7 @@ fn pele_search(path: &Path, steps: u64) -> Result<(String, f64, f64, f64)> {
             &KT.to_string(),
             &STEP_WIDTH.to_string(),
             &PELE_FMAX.to_string(),
+            &seed.to_string(),
         ],
     )?;
     let value: serde_json::Value = serde_json::from_str(out.trim())?;
@@ -329,7 +338,7 @@ fn against_pele(rows: &mut Vec<Row>) -> Result<()> {
         let one = lj_search(&start, PELE_STEPS, PELE_FMAX, 1, None)?;
         let two = lj_search(&start, PELE_STEPS, PELE_FMAX, 2, None)?;
         // pele's L-BFGS keeps 4 pairs, curvhop's 20 by default.
-        let m4 = lj_search_with(&start, PELE_STEPS, PELE_FMAX, 1, Some(4), None)?;
+        let m4 = lj_search_with(&start, PELE_STEPS, PELE_FMAX, 1, Some(4), 1, None)?;
         let (code, pele_rate, pele_lowest, pele_relax) = pele_search(&path, PELE_STEPS)?;
         let rate = PELE_STEPS as f64 / one.seconds;
         let rate2 = PELE_STEPS as f64 / two.seconds;
@@ -399,6 +408,73 @@ fn against_pele(rows: &mut Vec<Row>) -> Result<()> {
             &case,
             "ratio curvhop 2 walkers / 1 walker".into(),
             rate2 / rate,
+            "×",
+        ));
+    }
+    Ok(())
+}
+
+/// Seeds of [`against_pele_seeds`].
+const SEEDS: u64 = 5;
+
+/// curvhop (1 walker, on disk) and pele on LJ38 and LJ75 with the move
+/// seeds 1 to [`SEEDS`], run alternately: a basin-hopping trajectory is
+/// chaotic, so the last bits of any change send it elsewhere, and with it
+/// the relaxation steps per basin-hopping step (several per cent from one
+/// seed to another); the medians compare the codes, not two trajectories.
+fn against_pele_seeds(rows: &mut Vec<Row>) -> Result<()> {
+    for n in [38, 75] {
+        let (path, start) = start_file(n)?;
+        let case = format!(
+            "LJ{n}, {PELE_STEPS} steps, seeds 1–{SEEDS}, kT {KT}, dr {STEP_WIDTH}, fmax {PELE_FMAX}"
+        );
+        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        let (mut our_steps, mut their_steps) = (Vec::new(), Vec::new());
+        let (mut our_found, mut their_found) = (0, 0);
+        let mut code = String::new();
+        for seed in 1..=SEEDS {
+            let one = lj_search_with(&start, PELE_STEPS, PELE_FMAX, 1, None, seed, None)?;
+            ours.push(PELE_STEPS as f64 / one.seconds);
+            our_steps.push(one.relax_steps);
+            our_found += usize::from(found(n, one.lowest) == "global minimum found");
+            let (name, rate, lowest, relax) = pele_search_seeded(&path, PELE_STEPS, seed)?;
+            code = name;
+            theirs.push(rate);
+            their_steps.push(relax);
+            their_found += usize::from(found(n, lowest) == "global minimum found");
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let range = |v: &[f64]| {
+            let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
+                (lo.min(x), hi.max(x))
+            });
+            format!("{lo:.0}–{hi:.0}")
+        };
+        let (our_median, their_median) = (median(ours.clone()), median(theirs.clone()));
+        rows.push(row(
+            &case,
+            format!(
+                "curvhop, 1 walker, on disk: median (range {}; {:.1} L-BFGS steps/BH step on average; global minimum in {our_found} of {SEEDS})",
+                range(&ours),
+                mean(&our_steps)
+            ),
+            our_median,
+            "steps/s",
+        ));
+        rows.push(row(
+            &case,
+            format!(
+                "{code}: median (range {}; {:.1} L-BFGS steps/BH step on average; global minimum in {their_found} of {SEEDS})",
+                range(&theirs),
+                mean(&their_steps)
+            ),
+            their_median,
+            "steps/s",
+        ));
+        rows.push(row(
+            &case,
+            "ratio of the medians, curvhop 1 walker / pele".into(),
+            our_median / their_median,
             "×",
         ));
     }
@@ -676,6 +752,7 @@ fn median(mut values: Vec<f64>) -> f64 {
 pub fn run() -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     against_pele(&mut rows)?;
+    against_pele_seeds(&mut rows)?;
     size_scan(&mut rows)?;
     energy_forces(&mut rows)?;
     per_step_against_minima(&mut rows)?;
