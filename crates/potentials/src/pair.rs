@@ -218,7 +218,10 @@ pub(crate) fn pair_sum<F: PairFunction>(
 ) -> Result<f64, PotentialError> {
     if let Some(forces) = forces.as_deref_mut() {
         check_buffer(structure, forces)?;
-        forces.fill([0.0; 3]);
+        // The direct loop writes every force itself.
+        if method != Method::Direct {
+            forces.fill([0.0; 3]);
+        }
     }
     let cutoff2 = cutoff.map_or(f64::INFINITY, |c| c * c);
     let mut energy = 0.0;
@@ -299,9 +302,12 @@ pub(crate) fn pair_sum<F: PairFunction>(
             })?;
         }
     }
-    let finite_forces = forces
-        .as_deref()
-        .is_none_or(|f| f.iter().all(|v| v.iter().all(|x| x.is_finite())));
+    // One pass without early exit: it vectorizes, and a bad force is rare.
+    let finite_forces = forces.as_deref().is_none_or(|f| {
+        f.as_flattened()
+            .iter()
+            .fold(true, |finite, x| finite & x.is_finite())
+    });
     if !energy.is_finite() || !finite_forces {
         return Err(PotentialError::NonFinite {
             model: model.into(),

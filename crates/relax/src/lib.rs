@@ -690,8 +690,17 @@ impl<'a> Objective<'a> {
 
     /// Energy (eV) at free coordinates `x`, writing the gradient (eV/Å) into `gradient`.
     fn evaluate(&mut self, x: &[f64], gradient: &mut [f64]) -> Result<f64, RelaxError> {
-        for (k, &i) in self.free.iter().enumerate() {
-            self.structure.positions[i].copy_from_slice(&x[3 * k..3 * k + 3]);
+        // Every atom free (a cluster): the coordinates are the positions.
+        let all_free = self.free.len() == self.structure.len();
+        if all_free {
+            self.structure
+                .positions
+                .as_flattened_mut()
+                .copy_from_slice(x);
+        } else {
+            for (k, &i) in self.free.iter().enumerate() {
+                self.structure.positions[i].copy_from_slice(&x[3 * k..3 * k + 3]);
+            }
         }
         self.evaluations += 1;
         let energy = self
@@ -715,16 +724,28 @@ impl<'a> Objective<'a> {
                 what: "energy",
             });
         }
-        if self.forces.iter().flatten().any(|f| !f.is_finite()) {
+        // One pass without early exit: it vectorizes, and a bad force is rare.
+        let finite = self
+            .forces
+            .as_flattened()
+            .iter()
+            .fold(true, |finite, f| finite & f.is_finite());
+        if !finite {
             return Err(RelaxError::NonFinite {
                 evaluation: self.evaluations,
                 step: self.step,
                 what: "force",
             });
         }
-        for (k, &i) in self.free.iter().enumerate() {
-            for c in 0..3 {
-                gradient[3 * k + c] = -self.forces[i][c];
+        if all_free {
+            for (g, f) in gradient.iter_mut().zip(self.forces.as_flattened()) {
+                *g = -f;
+            }
+        } else {
+            for (k, &i) in self.free.iter().enumerate() {
+                for c in 0..3 {
+                    gradient[3 * k + c] = -self.forces[i][c];
+                }
             }
         }
         Ok(energy)
