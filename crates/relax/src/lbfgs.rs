@@ -367,17 +367,24 @@ mod tests {
         lbfgs
     }
 
+    /// A vector of 37 coordinates (not a multiple of any lane count).
+    fn coordinates() -> impl Strategy<Value = Vec<f64>> {
+        prop::collection::vec(-1.0..1.0f64, 37)
+    }
+
+    /// Up to `most − 1` pairs (s, y).
+    fn pair_list(most: usize) -> impl Strategy<Value = Vec<(Vec<f64>, Vec<f64>)>> {
+        prop::collection::vec((coordinates(), coordinates()), 0..most)
+    }
+
     proptest! {
         /// Two pairs per pass give the one-pair-per-pass recursion's
         /// direction to rounding, for every count of pairs (odd and even)
         /// and with the ring buffer wrapped.
         #[test]
         fn the_recursion_in_pairs_equals_the_plain_one(
-            pairs in prop::collection::vec(
-                (prop::collection::vec(-1.0..1.0f64, 37), prop::collection::vec(-1.0..1.0f64, 37)),
-                0..12,
-            ),
-            gradient in prop::collection::vec(-1.0..1.0f64, 37),
+            pairs in pair_list(12),
+            gradient in coordinates(),
             memory in 1..8usize,
         ) {
             let mut lbfgs = filled(&pairs, memory, gradient.len());
@@ -388,18 +395,13 @@ mod tests {
                 prop_assert!((a - b).abs() <= 1e-9 * scale, "{} against {}", a, b);
             }
         }
-    }
 
-    proptest! {
         /// The AVX-512F and AVX2 builds of the two-loop recursion (each
         /// where the CPU has it) give the portable one's direction to the bit.
         #[test]
         fn the_vector_builds_of_the_recursion_equal_the_portable_one_to_the_bit(
-            pairs in prop::collection::vec(
-                (prop::collection::vec(-1.0..1.0f64, 37), prop::collection::vec(-1.0..1.0f64, 37)),
-                0..8,
-            ),
-            gradient in prop::collection::vec(-1.0..1.0f64, 37),
+            pairs in pair_list(8),
+            gradient in coordinates(),
         ) {
             let mut lbfgs = filled(&pairs, 5, gradient.len());
             lbfgs.compute_direction_lanes(&gradient);
