@@ -66,6 +66,17 @@
 //! 39.5, CH4/Ag(111) 30.0 → 30.0. After `HISTORY` steps the Hessian so far
 //! becomes the fixed base of the following updates.
 //!
+//! Only the updates of steps begun within `TRUST_MAX` (root-mean-square over
+//! the free atoms) of the current structure are replayed, the newest always:
+//! a secant pair measures the curvature where its step was made, and one
+//! from outside the largest region the quadratic model is ever trusted over
+//! is not the curvature here. Replaying every update kept, for the whole
+//! relaxation, the curvatures a trial measured while it was pressed against
+//! a repulsive wall (yᵀs up to 500 times sᵀHs on CH4/Ag(111)): on those
+//! trials, finite differences at the late steps put the Hessian's curvature
+//! along the Ag part of the step at 2–6 times the true one, and the Newton
+//! steps fell short (energy falls 1.3–1.5 times the predicted ones).
+//!
 //! **Step.** g_q = (B̃ᵀ)⁻¹ g_x (B̃⁻¹ by LU: B̃ is square); Newton step in q
 //! (by Cholesky when the Hessian is positive definite and the step within
 //! the trust radius, as it mostly is; otherwise from the eigen-decomposition
@@ -76,7 +87,16 @@
 //! quadratic prediction sets the trust radius (geomeTRIC's rule: grow by √2
 //! above 0.75, halve below 0.25, reject below −1 while the trust radius is
 //! above its minimum) and the BFGS updates work on the coordinate
-//! displacements and gradient changes.
+//! displacements and gradient changes. The trust radius starts at its
+//! largest value (0.3 Å; ASE's BFGS too takes its largest step from the
+//! start): a trial's first steps, which the trust radius limits, have step
+//! quality 0.4–1.0, so the first poor step halves it, while a start of
+//! 0.1 Å spent the first steps growing it by √2 each.
+//!
+//! Measured on the trials of `cargo xtask bench relax` (BENCHMARKS.md), the
+//! two together, mean gradient evaluations: CH4/Ag(111) 21.6 → 14.5,
+//! β-acid/Au(111) 36.6 → 29.1, valence 47.4 → 30.9, GFN-FF 20.4 → 16.1,
+//! GFN2-xTB 21.2 → 19.0.
 //!
 //! **Robustness.** The coordinates are rebuilt (the history carried over,
 //! see above; where B̃ is singular in one of the two sets, the Hessian by
@@ -97,9 +117,8 @@ use super::{Objective, Point, RelaxError};
 const HARTREE: f64 = 27.211_386_245_988;
 /// Bohr in Å.
 const BOHR: f64 = 0.529_177_210_903;
-/// Starting trust radius (Å, root-mean-square displacement of the free atoms).
-const TRUST_START: f64 = 0.1;
-/// Largest trust radius (Å).
+/// Largest trust radius (Å, root-mean-square displacement of the free
+/// atoms); also the starting one, and the reach of a step's secant pair.
 const TRUST_MAX: f64 = 0.3;
 /// Smallest trust radius (Å): steps are no longer rejected below it.
 const TRUST_MIN: f64 = 1.2e-3;
@@ -469,6 +488,16 @@ fn own_curvatures(
     Ok(h)
 }
 
+/// One accepted step's secant pair and where it was measured.
+struct Secant {
+    /// The coordinate step.
+    s: Vec<f64>,
+    /// The gradient change along it (eV per coordinate unit).
+    y: Vec<f64>,
+    /// The free atoms' Cartesian positions where the step began (Å, 3 per free atom).
+    origin: Vec<f64>,
+}
+
 /// The coordinates and quasi-Newton state at the current (accepted) point.
 struct State {
     coordinates: Coordinates,
@@ -480,10 +509,10 @@ struct State {
     inverse: Mat<f64>,
     /// Gradient in the coordinates (eV per Å or rad).
     gradient: Vec<f64>,
-    /// The accepted steps (coordinate step, gradient change) in the current
-    /// coordinates, oldest first: the Hessian is the model Hessian at the
-    /// current structure with their BFGS updates replayed.
-    history: Vec<(Vec<f64>, Vec<f64>)>,
+    /// The accepted steps in the current coordinates, oldest first: the
+    /// Hessian is the model Hessian at the current structure with the BFGS
+    /// updates of those begun within `TRUST_MAX` of it replayed.
+    history: Vec<Secant>,
     /// The Hessian the history is replayed onto once it has been folded
     /// (after `HISTORY` steps); `None`: the model Hessian at the current structure.
     base: Option<Mat<f64>>,
@@ -507,6 +536,11 @@ fn mul_transposed(a: &Mat<f64>, x: &[f64]) -> Vec<f64> {
     (0..a.ncols())
         .map(|j| super::dot(a.col_as_slice(j), x))
         .collect()
+}
+
+/// The free atoms' Cartesian positions of `structure`, 3 per free atom (Å).
+fn free_positions(structure: &Structure, free: &[usize]) -> Vec<f64> {
+    free.iter().flat_map(|&a| structure.positions[a]).collect()
 }
 
 /// Root-mean-square per-atom norm of a Cartesian step over its atoms.
@@ -586,8 +620,12 @@ impl State {
                 self.base = self.base.take().map(|b| m.transpose() * &b * &m);
                 let history = self
                     .history
-                    .iter()
-                    .map(|(s, y)| (mul(&new_b, &mul(&self.inverse, s)), mul_transposed(&m, y)))
+                    .drain(..)
+                    .map(|secant| Secant {
+                        s: mul(&new_b, &mul(&self.inverse, &secant.s)),
+                        y: mul_transposed(&m, &secant.y),
+                        origin: secant.origin,
+                    })
                     .collect();
                 self.history = history;
                 self.coordinates = coordinates;
@@ -617,7 +655,9 @@ impl State {
     }
 
     /// The Hessian anew: the model Hessian at the current structure with
-    /// the BFGS updates of the history replayed in order.
+    /// the BFGS updates of the history replayed in order, those of steps
+    /// begun farther than `TRUST_MAX` from the current structure left out
+    /// (the newest always replayed).
     fn refresh(&mut self, free: &[usize]) -> Result<(), DicError> {
         let mut hessian = match &self.base {
             Some(base) => base.clone(),
@@ -628,8 +668,20 @@ impl State {
                 free,
             )?,
         };
-        for (s, y) in &self.history {
-            bfgs_update(&mut hessian, s, y);
+        let here = free_positions(&self.structure, free);
+        let newest = self.history.len().saturating_sub(1);
+        for (k, secant) in self.history.iter().enumerate() {
+            // A curvature measured outside the largest region the quadratic
+            // model is ever trusted over is not the curvature here.
+            let apart: Vec<f64> = secant
+                .origin
+                .iter()
+                .zip(&here)
+                .map(|(a, b)| a - b)
+                .collect();
+            if k == newest || rms(&apart) <= TRUST_MAX {
+                bfgs_update(&mut hessian, &secant.s, &secant.y);
+            }
         }
         self.hessian = hessian;
         Ok(())
@@ -726,6 +778,7 @@ impl State {
         free: &[usize],
         dic_options: &DicOptions,
     ) -> Result<(), DicError> {
+        let origin = free_positions(&self.structure, free);
         self.structure = structure;
         let inverse = self
             .coordinates
@@ -743,7 +796,11 @@ impl State {
                     self.base = Some(self.hessian.clone());
                     self.history.clear();
                 }
-                self.history.push((s.to_vec(), y));
+                self.history.push(Secant {
+                    s: s.to_vec(),
+                    y,
+                    origin,
+                });
                 self.inverse = inverse;
                 self.gradient = gradient;
                 if self.coordinates.bonds_changed(&self.structure, dic_options) {
@@ -823,7 +880,7 @@ impl Internal {
     pub(super) fn new(n: usize) -> Self {
         Self {
             dic: DicOptions::default(),
-            trust: TRUST_START,
+            trust: TRUST_MAX,
             state: None,
             trial: Point::zeros(n),
         }
@@ -1060,6 +1117,55 @@ mod tests {
         let (low, _) = extreme_eigenvalues(&state.hessian);
         assert!(low > 0.0, "model Hessian not positive definite: {low}");
         assert!(state.hessian[(0, 0)] < RIGID_CURVATURE);
+    }
+
+    /// A secant pair whose step began farther than `TRUST_MAX` from the
+    /// current structure is left out of the replay; within reach it is replayed.
+    #[test]
+    fn secants_measured_far_away_are_not_replayed() {
+        let s = ethane_over_silver();
+        let free = s.free_indices();
+        let mut state = state_of(&s);
+        let model = state.hessian.clone();
+        let n = model.nrows();
+        let unit = |i: usize| -> Vec<f64> { (0..n).map(|j| f64::from(i == j)).collect() };
+        let here = free_positions(&s, &free);
+        // 0.5 Å along x for every free atom: rms 0.5 Å > TRUST_MAX.
+        let far: Vec<f64> = here
+            .iter()
+            .enumerate()
+            .map(|(k, x)| if k % 3 == 0 { x + 0.5 } else { *x })
+            .collect();
+        let stiff: Vec<f64> = unit(0).iter().map(|x| 100.0 * x).collect();
+        let newest_y: Vec<f64> = mul(&model, &unit(7)).iter().map(|x| 0.5 * x).collect();
+        let history = |origin: Vec<f64>| {
+            vec![
+                Secant {
+                    s: unit(0),
+                    y: stiff.clone(),
+                    origin,
+                },
+                Secant {
+                    s: unit(7),
+                    y: newest_y.clone(),
+                    origin: far.clone(),
+                },
+            ]
+        };
+        // Only the newest pair (always replayed, though begun far away).
+        let mut expected = model.clone();
+        bfgs_update(&mut expected, &unit(7), &newest_y);
+        state.history = history(far.clone());
+        state.refresh(&free).expect("refresh");
+        for i in 0..n {
+            for j in 0..n {
+                assert!((state.hessian[(i, j)] - expected[(i, j)]).abs() < 1e-9);
+            }
+        }
+        // Begun here, the stiff pair is replayed: its curvature holds along its step.
+        state.history = history(here);
+        state.refresh(&free).expect("refresh");
+        assert!(state.hessian[(0, 0)] > 10.0 * expected[(0, 0)]);
     }
 
     #[test]
