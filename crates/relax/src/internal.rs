@@ -96,7 +96,9 @@
 //! Measured on the trials of `cargo xtask bench relax` (BENCHMARKS.md), the
 //! two together, mean gradient evaluations: CH4/Ag(111) 21.6 → 14.5,
 //! β-acid/Au(111) 36.6 → 29.1, valence 47.4 → 30.9, GFN-FF 20.4 → 16.1,
-//! GFN2-xTB 21.2 → 19.0.
+//! GFN2-xTB 21.2 → 19.0 (not on every start: methane pressed into the
+//! slab in `tests/internal.rs` took 20 → 33, the start at 0.3 Å costing it;
+//! see BENCHMARKS.md).
 //!
 //! **Robustness.** The coordinates are rebuilt (the history carried over,
 //! see above; where B̃ is singular in one of the two sets, the Hessian by
