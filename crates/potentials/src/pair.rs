@@ -17,9 +17,10 @@ use crate::{PotentialError, check_buffer};
 ///
 /// Measured on LJ clusters at liquid density (cubic lattice, spacing 1.1 σ,
 /// cutoff 2.5 σ; `cargo xtask bench potentials`, rows "crossover"): the
-/// direct loop takes 5.3 µs at 64 atoms and 15 µs at 125, the reused Verlet
-/// list 5.7 µs and 13 µs, building the list 13 µs and 39 µs. A relaxation
-/// reuses its list for many steps, so the list wins from about 150 atoms.
+/// direct loop takes 3.2 µs at 64 atoms, 11.0 µs at 125 and 31 µs at 216,
+/// the reused Verlet list 5.3, 12.2 and 22 µs, building the list 13, 47 and
+/// 131 µs. A relaxation reuses its list for many steps, so the list wins
+/// from about 150 atoms.
 pub const DIRECT_LOOP_LIMIT: usize = 150;
 
 thread_local! {
