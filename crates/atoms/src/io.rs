@@ -1365,9 +1365,11 @@ fn write_column_real(text: &mut String, x: f64) {
     }
     let start = text.len();
     write_python_repr(text, x, digits.as_ref());
+    // Right-aligned in 16 columns, as `%16s`, without a padding string per value.
+    const SIXTEEN_SPACES: &str = "                ";
     let width = text.len() - start;
-    if width < 16 {
-        text.insert_str(start, &" ".repeat(16 - width));
+    if let Some(padding) = SIXTEEN_SPACES.get(width..) {
+        text.insert_str(start, padding);
     }
 }
 
