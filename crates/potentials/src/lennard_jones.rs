@@ -125,13 +125,24 @@ impl PairFunction for LennardJonesFunction {
         (energy, gradient_over_r)
     }
 
+    /// [`PairFunction::evaluate`]'s arithmetic, without the products by
+    /// σ² = 1 and the subtraction of a zero shift (each leaves every value
+    /// as it is): the loop is bound by its vector operations, and the
+    /// branches on them (the same way every time) cost none.
     #[inline(always)]
     fn evaluate_lanes<V: Lanes>(&self, r2: V) -> (V, V) {
         let inverse_r2 = V::splat(1.0) / r2;
-        let s2 = V::splat(self.sigma2) * inverse_r2;
+        let s2 = if self.sigma2 == 1.0 {
+            inverse_r2
+        } else {
+            V::splat(self.sigma2) * inverse_r2
+        };
         let s6 = s2 * s2 * s2;
         let s12 = s6 * s6;
-        let energy = V::splat(self.four_epsilon) * (s12 - s6) - V::splat(self.shift);
+        let mut energy = V::splat(self.four_epsilon) * (s12 - s6);
+        if self.shift != 0.0 {
+            energy = energy - V::splat(self.shift);
+        }
         let gradient_over_r =
             V::splat(-self.four_epsilon) * (V::splat(12.0) * s12 - V::splat(6.0) * s6) * inverse_r2;
         (energy, gradient_over_r)

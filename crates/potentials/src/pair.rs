@@ -98,6 +98,8 @@ fn direct_with_forces_lanes<V: Lanes, F: PairFunction>(
     let [fx, fy, fz] = &mut columns.f;
     let (fx, fy, fz) = (fx.as_mut_slice(), fy.as_mut_slice(), fz.as_mut_slice());
     let lane_index = V::load(&std::array::from_fn(|l| l as f64));
+    // Without a cutoff every finite r² is inside it: the selects go.
+    let has_cutoff = cutoff2.is_finite();
     let cutoff2 = V::splat(cutoff2);
     let mut energy = V::splat(0.0);
     for i in 0..n {
@@ -120,12 +122,14 @@ fn direct_with_forces_lanes<V: Lanes, F: PairFunction>(
                 V::load(zj) - xi[2],
             ];
             let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            let (e, g) = function.evaluate_lanes(r2);
-            // Selects, not branches: the lanes stay in step.
-            let (mut e, mut g) = (
-                e.keep_where_less(r2, cutoff2),
-                g.keep_where_less(r2, cutoff2),
-            );
+            let (mut e, mut g) = function.evaluate_lanes(r2);
+            if has_cutoff {
+                // Selects, not branches: the lanes stay in step.
+                (e, g) = (
+                    e.keep_where_less(r2, cutoff2),
+                    g.keep_where_less(r2, cutoff2),
+                );
+            }
             if c >= whole {
                 let atoms_left = V::splat((n - start - c * LANES) as f64);
                 e = e.keep_where_less(lane_index, atoms_left);
