@@ -6,8 +6,11 @@
 //! pairs (s, y), with H₀ = γ I, γ = sᵀy / yᵀy of the newest pair (1/α before
 //! the first). The step is scaled so that no atom moves more than max_step.
 //! A step that raises the energy by more than max_energy_rise is shortened
-//! tenfold up to [`BACKTRACKS`] times; if that fails the memory is dropped and
-//! steepest descent is tried the same way; if that fails too, the relaxation
+//! to the minimum of the parabola through the energy and slope at its start
+//! and the energy at its end, to between a tenth and a half of it (Nocedal
+//! and Wright, *Numerical Optimization*, 2nd ed., §3.5), until it is
+//! 10^−[`BACKTRACKS`] of the first trial; if that fails the memory is dropped
+//! and steepest descent is tried the same way; if that fails too, the relaxation
 //! stops with an error: shorter probe steps tell a singularity of the model
 //! (the forces match the energy, which falls into a pole faster than the
 //! shortest step can follow) from forces that do not match the energy.
@@ -23,8 +26,9 @@ use super::{
 /// and ≤ 0.5, then one to the shortest).
 const BACKTRACKS: usize = 5;
 
-/// Bounds of the fraction a rejected step is shortened to ([`shortened`]).
+/// The largest fraction a rejected step is shortened to ([`shortened`]).
 const SHORTEN_AT_LEAST: f64 = 0.5;
+/// The smallest fraction a rejected step is shortened to ([`shortened`]).
 const SHORTEN_AT_MOST: f64 = 0.1;
 
 /// How many tenfold shorter steps [`Lbfgs::no_descent`] tries at most.
