@@ -106,6 +106,7 @@ class Model:
         self.cell = atoms.cell.array if atoms.pbc.any() else None
         self.positions = atoms.positions.copy()
         self.evaluations = 0
+        self.last_energy = float("nan")
 
     def message(self, positions):
         return Worker.structure(self.numbers, self.fixed, self.pbc, self.cell, positions)
@@ -115,7 +116,9 @@ class Model:
 
     def evaluate(self, positions):
         self.evaluations += 1
-        return self.worker.evaluate(self.message(positions), len(self.numbers))
+        energy, forces = self.worker.evaluate(self.message(positions), len(self.numbers))
+        self.last_energy = energy
+        return energy, forces
 
 
 class TbliteModel(Model):
@@ -137,6 +140,7 @@ class TbliteModel(Model):
         self.evaluations += 1
         self.atoms.positions = np.asarray(positions, dtype=float).copy()
         energy = float(self.atoms.get_potential_energy())
+        self.last_energy = energy
         return energy, self.atoms.get_forces().copy()
 
 
@@ -252,6 +256,12 @@ def main():
                     os.chdir(workdir)
                     try:
                         energy, converged = geometric_tric(model, trial, fmax, workdir)
+                    except RuntimeError as error:
+                        # geomeTRIC gives up on some trials (e.g. its step
+                        # search raises "Not bracketed"): a relaxation that
+                        # did not converge, at the last energy it computed.
+                        energy, converged = model.last_energy, False
+                        print(f"geomeTRIC failed on {trial_path}: {error}", file=sys.stderr)
                     finally:
                         os.chdir(cwd)
                     import geometric
@@ -264,7 +274,7 @@ def main():
                         "code": name,
                         "trial": os.path.basename(trial_path),
                         "evaluations": model.evaluations,
-                        "energy": energy,
+                        "energy": None if energy != energy else energy,
                         "converged": converged,
                         "seconds": seconds,
                     }
