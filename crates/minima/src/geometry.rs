@@ -16,8 +16,52 @@ pub fn displacement(lattice: Option<&Lattice>, a: [f64; 3], b: [f64; 3]) -> [f64
 
 /// The assignment of rows to columns minimising the summed cost of an
 /// n × n matrix (row-major): `result[row] = column`. The Hungarian method
-/// with potentials (Kuhn–Munkres, O(n³)).
+/// with potentials (Kuhn–Munkres, O(n³)), but in O(n²) when every row's
+/// cheapest column is clearly its cheapest and no two rows share one
+/// ([`distinct_row_minima`]).
 pub fn assignment(cost: &[f64], n: usize) -> Vec<usize> {
+    distinct_row_minima(cost, n).unwrap_or_else(|| hungarian(cost, n))
+}
+
+/// Relative margin by which a row's cheapest cost must undercut its second
+/// cheapest for [`distinct_row_minima`]: far above the rounding of the
+/// Hungarian method's potentials, so that it too would choose that column.
+const CLEAR_MINIMUM: f64 = 1e-9;
+
+/// Each row's cheapest column, when each is cheaper than the row's others
+/// by [`CLEAR_MINIMUM`] relative, every cost is finite, and the columns are
+/// all different: then that permutation is the only optimal assignment
+/// (any other puts some row on a dearer column and no row on a cheaper
+/// one), the one the Hungarian method finds. A stored minimum revisited
+/// with its atoms in their own order is such a case: each atom nearest its
+/// own former place.
+fn distinct_row_minima(cost: &[f64], n: usize) -> Option<Vec<usize>> {
+    let mut taken = vec![false; n];
+    let mut columns = Vec::with_capacity(n);
+    for row in cost.chunks_exact(n).take(n) {
+        let (mut best, mut second, mut column) = (f64::INFINITY, f64::INFINITY, 0);
+        for (j, &c) in row.iter().enumerate() {
+            if !c.is_finite() {
+                return None;
+            }
+            if c < best {
+                (second, best, column) = (best, c, j);
+            } else if c < second {
+                second = c;
+            }
+        }
+        let clear = second - best > CLEAR_MINIMUM * best.abs().max(second.abs());
+        if !clear || taken[column] {
+            return None;
+        }
+        taken[column] = true;
+        columns.push(column);
+    }
+    (columns.len() == n).then_some(columns)
+}
+
+/// [`assignment`] by the Hungarian method alone.
+fn hungarian(cost: &[f64], n: usize) -> Vec<usize> {
     let inf = f64::INFINITY;
     // 1-based arrays as in the classic formulation; column 0 is a sentinel.
     let mut u = vec![0.0; n + 1];
@@ -91,6 +135,7 @@ mod tests {
     use super::*;
     use atoms::vector::norm;
     use atoms::{Cell, Structure};
+    use proptest::prelude::*;
     use rand::rngs::Xoshiro256PlusPlus;
     use rand::{RngExt, SeedableRng};
 
@@ -115,6 +160,54 @@ mod tests {
             sorted.sort_unstable();
             assert_eq!(sorted, (0..n).collect::<Vec<_>>());
         }
+    }
+
+    /// Cost matrices where each row's cheapest column is a planted
+    /// permutation's, by a factor (the shortcut's case), and others.
+    fn planted() -> impl Strategy<Value = (usize, Vec<f64>)> {
+        (1..40usize, any::<u64>(), 0.0..3.0f64).prop_map(|(n, seed, spread)| {
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+            let mut columns: Vec<usize> = (0..n).collect();
+            for i in (1..n).rev() {
+                columns.swap(i, rng.random_range(0..=i));
+            }
+            let mut cost: Vec<f64> = (0..n * n).map(|_| rng.random_range(1.0..10.0)).collect();
+            for (row, &c) in columns.iter().enumerate() {
+                // spread < 1: the planted entry is cheapest; above, often not.
+                cost[row * n + c] = rng.random_range(0.0..spread);
+            }
+            (n, cost)
+        })
+    }
+
+    proptest! {
+        /// The O(n²) shortcut gives the Hungarian method's assignment
+        /// whenever it applies, and applies to a planted clear permutation.
+        #[test]
+        fn the_shortcut_agrees_with_the_hungarian_method((n, cost) in planted()) {
+            let hungarian = hungarian(&cost, n);
+            if let Some(shortcut) = distinct_row_minima(&cost, n) {
+                prop_assert_eq!(&shortcut, &hungarian);
+            }
+            prop_assert_eq!(assignment(&cost, n), hungarian);
+        }
+    }
+
+    #[test]
+    fn the_shortcut_takes_clear_distinct_row_minima_only() {
+        // Each row nearest its own column: the identity.
+        let clear = [0.0, 4.0, 9.0, 4.0, 0.0, 1.0, 9.0, 1.0, 0.5];
+        assert_eq!(distinct_row_minima(&clear, 3), Some(vec![0, 1, 2]));
+        // Two rows with the same cheapest column.
+        let shared = [0.0, 4.0, 0.1, 5.0];
+        assert_eq!(distinct_row_minima(&shared, 2), None);
+        assert_eq!(assignment(&shared, 2), vec![1, 0]);
+        // A tie within a row.
+        let tie = [1.0, 1.0, 2.0, 0.0];
+        assert_eq!(distinct_row_minima(&tie, 2), None);
+        // A non-finite cost.
+        let infinite = [0.0, f64::INFINITY, 1.0, 0.0];
+        assert_eq!(distinct_row_minima(&infinite, 2), None);
     }
 
     fn permute(p: &mut Vec<usize>, k: usize, visit: &mut dyn FnMut(&[usize])) {

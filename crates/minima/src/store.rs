@@ -272,6 +272,20 @@ fn rotation_about(n: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
     r
 }
 
+/// Sort `list` as `sort_unstable_by(f64::total_cmp)` does. Distances have
+/// no sign bit set (they are +0 or more, or a positive NaN), and for such
+/// values the order of total_cmp is that of their bits as integers, which
+/// compare without total_cmp's work per comparison (the sort was a third
+/// of a duplicate check's time on LJ38). Values equal under total_cmp have the
+/// same bits, so the unstable sort gives the same list.
+fn sort_distances(list: &mut [f64]) {
+    if list.iter().any(|d| d.is_sign_negative()) {
+        list.sort_unstable_by(f64::total_cmp);
+        return;
+    }
+    list.sort_unstable_by_key(|d| d.to_bits());
+}
+
 /// Colour refinement of the graph on `atoms` with `bonds`, starting from
 /// `initial` colours: per atom of the structure (length `n`), the stable
 /// colour, `u32::MAX` for atoms not in `atoms`. Automorphic atoms always share
@@ -581,9 +595,7 @@ impl Comparer {
         }
         lists.sort_unstable_by_key(|(key, _)| *key);
         for (_, list) in &mut lists {
-            // Values equal under total_cmp have the same bits, so the
-            // unstable sort (no scratch allocation) gives the same list.
-            list.sort_unstable_by(f64::total_cmp);
+            sort_distances(list);
         }
         Ok(Fingerprint { lists })
     }
@@ -1152,6 +1164,33 @@ pub(crate) mod tests {
     use atoms::Cell;
     use rand::rngs::Xoshiro256PlusPlus;
     use rand::{RngExt, SeedableRng};
+
+    proptest::proptest! {
+        /// The distances' sort gives total_cmp's order, bit for bit, with
+        /// zeros, repeats, infinity and positive NaN among them, and falls
+        /// back to it when a value has its sign bit set.
+        #[test]
+        fn distances_sort_as_by_total_cmp(
+            values in proptest::collection::vec(
+                proptest::prop_oneof![
+                    0.0..50.0f64,
+                    proptest::strategy::Just(0.0),
+                    proptest::strategy::Just(2.5),
+                    proptest::strategy::Just(f64::INFINITY),
+                    proptest::strategy::Just(f64::NAN),
+                    proptest::strategy::Just(-0.0),
+                ],
+                0..800,
+            )
+        ) {
+            let mut expected = values.clone();
+            expected.sort_unstable_by(f64::total_cmp);
+            let mut sorted = values;
+            sort_distances(&mut sorted);
+            let bits = |v: &[f64]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+            proptest::prop_assert_eq!(bits(&sorted), bits(&expected));
+        }
+    }
 
     /// CH4 on a top site of a (2×2) four-layer Ag(111) slab, bottom two layers
     /// fixed, one H pointing up: the geometry of `tests/data/ch4_ag111_2x2x4.extxyz`.
