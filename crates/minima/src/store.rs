@@ -274,10 +274,12 @@ fn rotation_about(n: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
 
 /// Sort `list` as `sort_unstable_by(f64::total_cmp)` does. Distances have
 /// no sign bit set (they are +0 or more, or a positive NaN), and for such
-/// values the order of total_cmp is that of their bits as integers, which
-/// compare without total_cmp's work per comparison (the sort was a third
-/// of a duplicate check's time on LJ38). Values equal under total_cmp have the
-/// same bits, so the unstable sort gives the same list.
+/// values the order of total_cmp is that of their bits as unsigned
+/// integers, which compare without total_cmp's work per comparison (the
+/// sort took 3.2 % of an LJ38 search, of the duplicate check's 11.3 %; 4.5
+/// against 6.1 µs for 703 distances, 20.9 against 27.8 for 2775, where a
+/// byte-wise radix sort took 7.9 and 30.6). Values equal under total_cmp have the same
+/// bits, so the unstable sort gives the same list.
 fn sort_distances(list: &mut [f64]) {
     if list.iter().any(|d| d.is_sign_negative()) {
         list.sort_unstable_by(f64::total_cmp);
@@ -567,10 +569,35 @@ impl Comparer {
             Identity::Atoms => &all,
             Identity::Conformers => &self.compared,
         };
+        let pairs = atoms.len() * atoms.len().saturating_sub(1) / 2;
+        if let Some(&first) = atoms.first()
+            && self.lattice.is_none()
+            && atoms
+                .iter()
+                .all(|&i| self.numbers[i] == self.numbers[first])
+            && !(self.identity == Identity::Atoms && atoms.iter().any(|&i| self.fixed[i]))
+        {
+            // One element in free space, no fixed pair to leave out (a
+            // cluster): one list, each row of distances in a plain loop.
+            // The same values as below: displacement(None, a, b) is b − a.
+            let mut list = Vec::with_capacity(pairs);
+            for (a, &i) in atoms.iter().enumerate() {
+                let p = structure.positions[i];
+                list.extend(
+                    atoms[a + 1..]
+                        .iter()
+                        .map(|&j| norm(sub(structure.positions[j], p))),
+                );
+            }
+            sort_distances(&mut list);
+            let z = self.numbers[first];
+            return Ok(Fingerprint {
+                lists: vec![((z, z), list)],
+            });
+        }
         // A few element pairs at most, so a list searched in order; the
         // first list gets room for every pair (one element: no regrowth).
         let mut lists: Vec<((u8, u8), Vec<f64>)> = Vec::new();
-        let pairs = atoms.len() * atoms.len().saturating_sub(1) / 2;
         for (a, &i) in atoms.iter().enumerate() {
             for &j in &atoms[a + 1..] {
                 if self.fixed[i] && self.fixed[j] && self.identity == Identity::Atoms {
