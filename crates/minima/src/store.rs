@@ -278,8 +278,8 @@ fn rotation_about(n: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
 /// integers, which compare without total_cmp's work per comparison (the
 /// sort took 3.2 % of an LJ38 search, of the duplicate check's 11.3 %; 4.5
 /// against 6.1 µs for 703 distances, 20.9 against 27.8 for 2775, where a
-/// byte-wise radix sort took 7.9 and 30.6). Values equal under total_cmp have the same
-/// bits, so the unstable sort gives the same list.
+/// byte-wise radix sort took 7.9 and 30.6). Values equal under total_cmp
+/// have the same bits, so the unstable sort gives the same list.
 fn sort_distances(list: &mut [f64]) {
     if list.iter().any(|d| d.is_sign_negative()) {
         list.sort_unstable_by(f64::total_cmp);
@@ -570,16 +570,17 @@ impl Comparer {
             Identity::Conformers => &self.compared,
         };
         let pairs = atoms.len() * atoms.len().saturating_sub(1) / 2;
-        if let Some(&first) = atoms.first()
+        if let [first, _, ..] = atoms[..]
             && self.lattice.is_none()
             && atoms
                 .iter()
                 .all(|&i| self.numbers[i] == self.numbers[first])
             && !(self.identity == Identity::Atoms && atoms.iter().any(|&i| self.fixed[i]))
         {
-            // One element in free space, no fixed pair to leave out (a
-            // cluster): one list, each row of distances in a plain loop.
-            // The same values as below: displacement(None, a, b) is b − a.
+            // Two atoms or more of one element in free space, no fixed
+            // pair to leave out (a cluster): the one list the loop below
+            // would make, each row of distances in a plain loop, the same
+            // values (displacement without a lattice is b − a).
             let mut list = Vec::with_capacity(pairs);
             for (a, &i) in atoms.iter().enumerate() {
                 let p = structure.positions[i];
