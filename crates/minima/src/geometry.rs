@@ -17,8 +17,8 @@ pub fn displacement(lattice: Option<&Lattice>, a: [f64; 3], b: [f64; 3]) -> [f64
 /// The assignment of rows to columns minimising the summed cost of an
 /// n × n matrix (row-major): `result[row] = column`. The Hungarian method
 /// with potentials (Kuhn–Munkres, O(n³)), but in O(n²) when every row's
-/// cheapest column is clearly its cheapest and no two rows share one
-/// ([`distinct_row_minima`]).
+/// cheapest column is clearly its cheapest and no two rows share one: that
+/// permutation is then the only optimum.
 pub fn assignment(cost: &[f64], n: usize) -> Vec<usize> {
     distinct_row_minima(cost, n).unwrap_or_else(|| hungarian(cost, n))
 }
