@@ -68,7 +68,16 @@ fn direct_with_forces_avx2<F: PairFunction>(
     direct_with_forces_lanes::<Avx2, F>(function, positions, cutoff2, forces, columns)
 }
 
-/// The direct double loop in [`LANES`] lanes of `V`.
+/// The direct double loop in [`LANES`] lanes of `V`, two rows at a time.
+///
+/// Rows i and i + 1 share their columns from i + 2 on: each chunk of
+/// columns is loaded once for both, and its forces are read and written
+/// once, not twice; the rows' loop runs half as many times, and each of
+/// its ends (a mispredicted branch, the rows' sums across lanes) serves two
+/// rows. Against one row at a time this took a 38-atom Lennard-Jones call
+/// from 2.4 to 2.0 µs on an AMD EPYC (Zen 2; 400 000 calls on the LJ38
+/// start). The pair (i, i + 1) goes first, in lane 0 of row i and of the
+/// energy.
 ///
 /// The columns are padded by `LANES − 1` entries, so that each row's last
 /// partial chunk goes through the same lane code as the others, its lanes
@@ -98,59 +107,100 @@ fn direct_with_forces_lanes<V: Lanes, F: PairFunction>(
     let [fx, fy, fz] = &mut columns.f;
     let (fx, fy, fz) = (fx.as_mut_slice(), fy.as_mut_slice(), fz.as_mut_slice());
     let lane_index = V::load(&std::array::from_fn(|l| l as f64));
+    let zero = V::splat(0.0);
     // Without a cutoff every finite r² is inside it: the selects go.
     let has_cutoff = cutoff2.is_finite();
     let cutoff2 = V::splat(cutoff2);
-    let mut energy = V::splat(0.0);
-    for i in 0..n {
+    let mut energy = zero;
+    let mut i = 0;
+    while i + 1 < n {
+        let next = i + 1;
         let xi = [V::splat(x[i]), V::splat(y[i]), V::splat(z[i])];
-        let start = i + 1;
-        let whole = (n - start) / LANES;
-        let end = start + (n - start).div_ceil(LANES) * LANES;
-        let mut fi = [V::splat(0.0); 3];
-        let (xs, _) = x[start..end].as_chunks::<LANES>();
-        let (ys, _) = y[start..end].as_chunks::<LANES>();
-        let (zs, _) = z[start..end].as_chunks::<LANES>();
-        let (fxs, _) = fx[start..end].as_chunks_mut::<LANES>();
-        let (fys, _) = fy[start..end].as_chunks_mut::<LANES>();
-        let (fzs, _) = fz[start..end].as_chunks_mut::<LANES>();
-        let rows = xs.iter().zip(ys).zip(zs).zip(fxs).zip(fys).zip(fzs);
-        for (c, (((((xj, yj), zj), fxj), fyj), fzj)) in rows.enumerate() {
-            let d = [
-                V::load(xj) - xi[0],
-                V::load(yj) - xi[1],
-                V::load(zj) - xi[2],
-            ];
-            let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            let (mut e, mut g) = function.evaluate_lanes(r2);
-            if has_cutoff {
-                // Selects, not branches: the lanes stay in step.
-                (e, g) = (
-                    e.keep_where_less(r2, cutoff2),
-                    g.keep_where_less(r2, cutoff2),
-                );
-            }
-            if c >= whole {
-                let atoms_left = V::splat((n - start - c * LANES) as f64);
-                e = e.keep_where_less(lane_index, atoms_left);
-                g = g.keep_where_less(lane_index, atoms_left);
-            }
-            energy = energy + e;
-            // F_i = (dE/dr)/r · (r_j − r_i); F_j the opposite.
-            for (k, fj) in [fxj, fyj, fzj].into_iter().enumerate() {
-                let gd = g * d[k];
-                fi[k] = fi[k] + gd;
-                (V::load(fj) - gd).store(fj);
+        let xn = [V::splat(x[next]), V::splat(y[next]), V::splat(z[next])];
+        // The pair (i, i + 1) in lane 0 (every lane computes it, one keeps it).
+        let d = [xn[0] - xi[0], xn[1] - xi[1], xn[2] - xi[2]];
+        let (e, g) = pair(function, &d, has_cutoff, cutoff2);
+        let first = V::splat(1.0);
+        let (e, g) = (
+            e.keep_where_less(lane_index, first),
+            g.keep_where_less(lane_index, first),
+        );
+        energy = energy + e;
+        // 0 + g·d: +0, not −0, in the other lanes, as a sum from zero has.
+        let mut fi = [zero + g * d[0], zero + g * d[1], zero + g * d[2]];
+        for (k, column) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
+            column[next] -= fi[k].to_array()[0];
+        }
+        let mut f_next = [zero; 3];
+        let start = i + 2;
+        let whole = n.saturating_sub(start) / LANES;
+        let end = start + n.saturating_sub(start).div_ceil(LANES) * LANES;
+        if start < n {
+            let (xs, _) = x[start..end].as_chunks::<LANES>();
+            let (ys, _) = y[start..end].as_chunks::<LANES>();
+            let (zs, _) = z[start..end].as_chunks::<LANES>();
+            let (fxs, _) = fx[start..end].as_chunks_mut::<LANES>();
+            let (fys, _) = fy[start..end].as_chunks_mut::<LANES>();
+            let (fzs, _) = fz[start..end].as_chunks_mut::<LANES>();
+            let chunks = xs.iter().zip(ys).zip(zs).zip(fxs).zip(fys).zip(fzs);
+            for (c, (((((xj, yj), zj), fxj), fyj), fzj)) in chunks.enumerate() {
+                let xj = [V::load(xj), V::load(yj), V::load(zj)];
+                let di = [xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]];
+                let dn = [xj[0] - xn[0], xj[1] - xn[1], xj[2] - xn[2]];
+                let (mut ei, mut gi) = pair(function, &di, has_cutoff, cutoff2);
+                let (mut en, mut gn) = pair(function, &dn, has_cutoff, cutoff2);
+                if c >= whole {
+                    let atoms_left = V::splat((n - start - c * LANES) as f64);
+                    ei = ei.keep_where_less(lane_index, atoms_left);
+                    gi = gi.keep_where_less(lane_index, atoms_left);
+                    en = en.keep_where_less(lane_index, atoms_left);
+                    gn = gn.keep_where_less(lane_index, atoms_left);
+                }
+                energy = energy + ei;
+                energy = energy + en;
+                // F_i = (dE/dr)/r · (r_j − r_i); F_j the opposite.
+                for (k, fj) in [fxj, fyj, fzj].into_iter().enumerate() {
+                    let (gdi, gdn) = (gi * di[k], gn * dn[k]);
+                    fi[k] = fi[k] + gdi;
+                    f_next[k] = f_next[k] + gdn;
+                    ((V::load(fj) - gdi) - gdn).store(fj);
+                }
             }
         }
         for (k, column) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
             column[i] += fi[k].sum();
+            column[next] += f_next[k].sum();
         }
+        i += 2;
     }
     for (i, force) in forces.iter_mut().enumerate() {
         *force = [fx[i], fy[i], fz[i]];
     }
     energy.sum()
+}
+
+/// Energy and (dE/dr)/r of the pairs with separations `d`, zero beyond
+/// the cutoff when there is one (a function, not a closure: a closure
+/// does not inherit its caller's target features, and the vector code
+/// became calls, ten times slower).
+#[inline(always)]
+fn pair<V: Lanes, F: PairFunction>(
+    function: &F,
+    d: &[V; 3],
+    has_cutoff: bool,
+    cutoff2: V,
+) -> (V, V) {
+    let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let (e, g) = function.evaluate_lanes(r2);
+    if has_cutoff {
+        // Selects, not branches: the lanes stay in step.
+        (
+            e.keep_where_less(r2, cutoff2),
+            g.keep_where_less(r2, cutoff2),
+        )
+    } else {
+        (e, g)
+    }
 }
 
 /// A radial pair function.
@@ -360,8 +410,11 @@ pub(crate) mod tests {
         }
     }
 
-    /// The direct loop written plainly: pair (i, j) summed into lane
-    /// (j − i − 1) mod [`LANES`], lanes added in the fixed tree at the end.
+    /// The direct loop written plainly, in the kernel's order: rows in
+    /// twos (i, i + 1); first the pair (i, i + 1) in lane 0 of row i's sum
+    /// and of the energy, then for each chunk of four columns from i + 2 on
+    /// row i's pairs and row i + 1's, pair (i, j) in lane (j − start) mod
+    /// [`LANES`]; lanes added in the fixed tree at the end.
     fn lane_by_lane<F: PairFunction>(
         function: &F,
         positions: &[[f64; 3]],
@@ -371,25 +424,41 @@ pub(crate) mod tests {
         let n = positions.len();
         forces.fill([0.0; 3]);
         let mut energy = [0.0; LANES];
-        for i in 0..n {
-            let mut fi = [[0.0; LANES]; 3];
-            for j in i + 1..n {
-                let lane = (j - i - 1) % LANES;
-                let d: [f64; 3] = std::array::from_fn(|k| positions[j][k] - positions[i][k]);
+        let mut i = 0;
+        while i + 1 < n {
+            let rows = [i, i + 1];
+            let mut sums = [[[0.0; LANES]; 3]; 2];
+            let mut add = |row: usize, j: usize, lane: usize, sums: &mut [[[f64; LANES]; 3]; 2]| {
+                let a = rows[row];
+                let d: [f64; 3] = std::array::from_fn(|k| positions[j][k] - positions[a][k]);
                 let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                 if r2 >= cutoff2 {
-                    continue;
+                    return;
                 }
                 let (e, g) = function.evaluate(r2);
                 energy[lane] += e;
                 for k in 0..3 {
-                    fi[k][lane] += g * d[k];
+                    sums[row][k][lane] += g * d[k];
                     forces[j][k] -= g * d[k];
                 }
+            };
+            add(0, i + 1, 0, &mut sums);
+            let start = i + 2;
+            let mut chunk = start;
+            while chunk < n {
+                for row in 0..2 {
+                    for j in chunk..(chunk + LANES).min(n) {
+                        add(row, j, (j - start) % LANES, &mut sums);
+                    }
+                }
+                chunk += LANES;
             }
-            for k in 0..3 {
-                forces[i][k] += Portable::load(&fi[k]).sum();
+            for (row, &a) in rows.iter().enumerate() {
+                for k in 0..3 {
+                    forces[a][k] += Portable::load(&sums[row][k]).sum();
+                }
             }
+            i += 2;
         }
         Portable::load(&energy).sum()
     }
