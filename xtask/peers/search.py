@@ -26,6 +26,25 @@ path, steps, kt, dr, fmax = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), f
 ase_steps = int(sys.argv[6]) if len(sys.argv) > 6 else steps
 start = read(path)
 
+# ASE's relaxation has no step limit in BasinHopping; a trial with two atoms
+# pressed together can blow up (energy 1e5 after 20 000 LBFGS steps, seen with
+# ASE 3.29.0 on LJ38 here), so each relaxation stops at 1000 steps, as a user
+# would set it. Such a relaxation still counts as a step.
+RELAX_STEP_LIMIT = 1000
+
+
+class CappedLBFGS(LBFGS):
+    """ASE's LBFGS with a step limit; counts the relaxations that reach it."""
+
+    capped = 0
+
+    def run(self, fmax=0.05, steps=None):
+        converged = super().run(fmax=fmax, steps=RELAX_STEP_LIMIT)
+        if not converged:
+            CappedLBFGS.capped += 1
+        return converged
+
+
 # ASE: its LJ calculator with a cutoff beyond the cluster (every pair counts).
 np.random.seed(1)
 atoms = start.copy()
@@ -35,7 +54,7 @@ with tempfile.TemporaryDirectory() as scratch:
     os.chdir(scratch)
     try:
         hopping = BasinHopping(
-            atoms, temperature=kt, optimizer=LBFGS, fmax=fmax, dr=dr, logfile=None,
+            atoms, temperature=kt, optimizer=CappedLBFGS, fmax=fmax, dr=dr, logfile=None,
             trajectory="lowest.traj", optimizer_logfile=None, local_minima_trajectory="minima.traj",
         )
         t0 = time.perf_counter()
@@ -44,7 +63,8 @@ with tempfile.TemporaryDirectory() as scratch:
         lowest, _ = hopping.get_minimum()
     finally:
         os.chdir(cwd)
-print(json.dumps({"code": f"ASE {ase.__version__} BasinHopping (LBFGS, {ase_steps} steps)", "steps": ase_steps,
+print(json.dumps({"code": f"ASE {ase.__version__} BasinHopping (LBFGS, {ase_steps} steps, "
+                  f"{CappedLBFGS.capped} stopped at {RELAX_STEP_LIMIT} LBFGS steps)", "steps": ase_steps,
                   "seconds": seconds, "steps_per_second": ase_steps / seconds, "lowest": float(lowest)}))
 
 

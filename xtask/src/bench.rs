@@ -178,12 +178,24 @@ pub fn curvhop_program() -> Result<PathBuf> {
         .join("curvhop"))
 }
 
+/// The peers from PyPI, pinned to the versions BENCHMARKS.md's tables were
+/// measured with, so that a fresh virtualenv runs the same peer code.
+const PEERS: [(&str, &str, &str); 5] = [
+    ("ase", "ase", "3.29.0"),
+    ("scipy", "scipy", "1.17.1"),
+    ("geometric", "geometric", "1.1.1"),
+    ("pele", "pele", "0.1.2"),
+    ("tblite", "tblite", "0.8.0"),
+];
+
 /// The Python of the peers' virtualenv (`target/peers-venv`), created and
-/// filled with ASE, scipy, geomeTRIC, pele and tblite from PyPI on first
-/// use, or the one `CURVHOP_PYTHON` names (used as it is).
+/// filled with [`PEERS`] from PyPI on first use (and again when a version
+/// differs), or the one `CURVHOP_PYTHON` names (used as it is; empty counts
+/// as unset).
 pub fn peer_python() -> Result<PathBuf> {
-    // An existing environment with the peers installed (e.g. another worktree's).
-    if let Some(python) = std::env::var_os("CURVHOP_PYTHON") {
+    // An existing environment with the peers installed (e.g. another
+    // worktree's); set but empty counts as unset.
+    if let Some(python) = std::env::var_os("CURVHOP_PYTHON").filter(|p| !p.is_empty()) {
         return Ok(PathBuf::from(python));
     }
     let venv = project_root().join("target").join("peers-venv");
@@ -191,21 +203,31 @@ pub fn peer_python() -> Result<PathBuf> {
     if !python.exists() {
         run_checked(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
     }
+    let checks: Vec<String> = PEERS
+        .iter()
+        .map(|(distribution, module, version)| {
+            format!("import {module}; assert version({distribution:?}) == {version:?}")
+        })
+        .collect();
     let probe = Command::new(&python)
-        .args(["-c", "import ase, scipy, geometric, pele, tblite"])
+        .args([
+            "-c",
+            &format!(
+                "from importlib.metadata import version\n{}",
+                checks.join("\n")
+            ),
+        ])
         .output()?;
     if !probe.status.success() {
-        run_checked(Command::new(&python).args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "ase",
-            "scipy",
-            "geometric",
-            "pele",
-            "tblite",
-        ]))?;
+        let pins: Vec<String> = PEERS
+            .iter()
+            .map(|(distribution, _, version)| format!("{distribution}=={version}"))
+            .collect();
+        run_checked(
+            Command::new(&python)
+                .args(["-m", "pip", "install", "--quiet"])
+                .args(&pins),
+        )?;
     }
     Ok(python)
 }
@@ -222,7 +244,7 @@ pub fn run_peer(script: &str, args: &[&str]) -> Result<String> {
         .env("OPENBLAS_NUM_THREADS", "1")
         .env("MKL_NUM_THREADS", "1")
         .output()
-        .with_context(|| format!("running {}", path.display()))?;
+        .with_context(|| format!("running {} {}", python.display(), path.display()))?;
     if !output.status.success() {
         bail!(
             "{} failed: {}",

@@ -35,9 +35,10 @@ const STEPS: u64 = 200;
 const KT: f64 = 0.8;
 const STEP_WIDTH: f64 = 0.4;
 const FMAX: f64 = 0.025;
-/// Steps ASE runs: its rate is per step. Runs of 200 and 20 ASE steps did
-/// not finish within 30 and 4 minutes on the benchmark machine (a
-/// relaxation that does not end), 10 steps take seconds.
+/// Steps ASE runs: its rate is per step, at about a second each here. Runs
+/// of 200 and 20 ASE steps once did not finish within 30 and 4 minutes (a
+/// relaxation that does not end); the peer now stops a relaxation at 1000
+/// LBFGS steps (`xtask/peers/search.py`).
 const ASE_STEPS: u64 = 10;
 
 /// One 200-step search; (seconds, lowest energy, mean relaxation steps).
