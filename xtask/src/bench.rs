@@ -179,13 +179,14 @@ pub fn curvhop_program() -> Result<PathBuf> {
 }
 
 /// The peers from PyPI, pinned to the versions BENCHMARKS.md's tables were
-/// measured with, so that a fresh virtualenv runs the same peer code.
-const PEERS: [(&str, &str, &str); 5] = [
-    ("ase", "ase", "3.29.0"),
-    ("scipy", "scipy", "1.17.1"),
-    ("geometric", "geometric", "1.1.1"),
-    ("pele", "pele", "0.1.2"),
-    ("tblite", "tblite", "0.8.0"),
+/// measured with, so that a fresh virtualenv runs the same peer code; each
+/// distribution imports under its own name.
+const PEERS: [(&str, &str); 5] = [
+    ("ase", "3.29.0"),
+    ("scipy", "1.17.1"),
+    ("geometric", "1.1.1"),
+    ("pele", "0.1.2"),
+    ("tblite", "0.8.0"),
 ];
 
 /// The Python of the peers' virtualenv (`target/peers-venv`), created and
@@ -205,9 +206,7 @@ pub fn peer_python() -> Result<PathBuf> {
     }
     let checks: Vec<String> = PEERS
         .iter()
-        .map(|(distribution, module, version)| {
-            format!("import {module}; assert version({distribution:?}) == {version:?}")
-        })
+        .map(|(name, version)| format!("import {name}; assert version({name:?}) == {version:?}"))
         .collect();
     let probe = Command::new(&python)
         .args([
@@ -221,7 +220,7 @@ pub fn peer_python() -> Result<PathBuf> {
     if !probe.status.success() {
         let pins: Vec<String> = PEERS
             .iter()
-            .map(|(distribution, _, version)| format!("{distribution}=={version}"))
+            .map(|(name, version)| format!("{name}=={version}"))
             .collect();
         run_checked(
             Command::new(&python)

@@ -133,9 +133,9 @@ fn direct_with_forces_lanes<V: Lanes, F: PairFunction>(
         }
         let mut f_next = [zero; 3];
         let start = i + 2;
-        let whole = n.saturating_sub(start) / LANES;
-        let end = start + n.saturating_sub(start).div_ceil(LANES) * LANES;
         if start < n {
+            let whole = (n - start) / LANES;
+            let end = start + (n - start).div_ceil(LANES) * LANES;
             let (xs, _) = x[start..end].as_chunks::<LANES>();
             let (ys, _) = y[start..end].as_chunks::<LANES>();
             let (zs, _) = z[start..end].as_chunks::<LANES>();
