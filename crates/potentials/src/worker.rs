@@ -262,12 +262,16 @@ impl WorkerPotential {
         let n = DIRECTORIES.fetch_add(1, Ordering::Relaxed);
         let scratch =
             std::env::temp_dir().join(format!("curvhop-worker-{}-{n}", std::process::id()));
-        std::fs::create_dir_all(&scratch).map_err(|error| {
-            self.engine_error(format!(
-                "cannot make the worker's directory {}: {error}",
-                scratch.display()
-            ))
-        })?;
+        // Absolute, as every path used while walkers compute: an in-process
+        // xtb setup on another thread changes the working directory.
+        let scratch = std::fs::create_dir_all(&scratch)
+            .and_then(|()| std::path::absolute(&scratch))
+            .map_err(|error| {
+                self.engine_error(format!(
+                    "cannot make the worker's directory {}: {error}",
+                    scratch.display()
+                ))
+            })?;
         let stderr = File::create(scratch.join(STDERR_FILE)).map_err(|error| {
             self.engine_error(format!(
                 "cannot make {}: {error}",

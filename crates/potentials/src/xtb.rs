@@ -87,8 +87,9 @@
 //! files never land in the user's directory and a `.CHRG` there is not
 //! read (set `charge` instead). The working directory is process-wide, so
 //! another thread opening a *relative* path during a setup would resolve
-//! it in the scratch directory; curvhop's search writes its outputs between
-//! rounds, never while walkers compute. A worker process
+//! it in the scratch directory; curvhop's search opens every output by
+//! an absolute path for that reason (its outputs are written while walkers
+//! compute). The scratch directory's own path is absolute too. A worker process
 //! ([`crate::worker`]) runs in a scratch directory of its own anyway.
 //!
 //! **Output** is muted; [`XtbOptions::log`] sends the library's full
@@ -585,13 +586,16 @@ fn scratch_directory() -> Result<PathBuf, XtbError> {
     static MADE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
     let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let directory = std::env::temp_dir().join(format!("curvhop-xtb-{}-{n}", std::process::id()));
-    std::fs::create_dir_all(&directory).map_err(|error| {
+    let failed = |error: std::io::Error| {
         XtbError::Library(format!(
             "cannot make the scratch directory {}: {error}",
             directory.display()
         ))
-    })?;
-    Ok(directory)
+    };
+    std::fs::create_dir_all(&directory).map_err(failed)?;
+    // A relative TMPDIR would otherwise be resolved again inside a setup,
+    // from the scratch directory itself.
+    std::path::absolute(&directory).map_err(failed)
 }
 
 /// Run `work` with the process's working directory changed to `directory`,

@@ -301,6 +301,10 @@ impl RunDirectory {
             return Err(OutputError::NotADirectory(directory.to_path_buf()));
         }
         std::fs::create_dir_all(directory).map_err(io_error(directory))?;
+        // Every later path is absolute: the process's working directory is
+        // not ours to rely on while the search runs (libxtb's setup changes
+        // it, on a walker's thread, while the outputs are written).
+        let directory = &std::path::absolute(directory).map_err(io_error(directory))?;
         // Locked before anything is looked at: a run writing here now would
         // otherwise be seen half-way.
         let lock = DirectoryLock::acquire(directory)?;
@@ -326,7 +330,7 @@ impl RunDirectory {
         })
     }
 
-    /// The directory.
+    /// The directory, as an absolute path.
     pub fn directory(&self) -> &Path {
         &self.directory
     }
