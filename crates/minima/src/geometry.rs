@@ -38,7 +38,8 @@ const CLEAR_MINIMUM: f64 = 1e-9;
 fn distinct_row_minima(cost: &[f64], n: usize) -> Option<Vec<usize>> {
     let mut taken = vec![false; n];
     let mut columns = Vec::with_capacity(n);
-    for row in cost.chunks_exact(n).take(n) {
+    for r in 0..n {
+        let row = cost.get(r * n..(r + 1) * n)?;
         let (mut best, mut second, mut column) = (f64::INFINITY, f64::INFINITY, 0);
         for (j, &c) in row.iter().enumerate() {
             if !c.is_finite() {
@@ -57,7 +58,7 @@ fn distinct_row_minima(cost: &[f64], n: usize) -> Option<Vec<usize>> {
         taken[column] = true;
         columns.push(column);
     }
-    (columns.len() == n).then_some(columns)
+    Some(columns)
 }
 
 /// [`assignment`] by the Hungarian method alone.
@@ -208,6 +209,9 @@ mod tests {
         // A non-finite cost.
         let infinite = [0.0, f64::INFINITY, 1.0, 0.0];
         assert_eq!(distinct_row_minima(&infinite, 2), None);
+        // No rows: the empty assignment, as the Hungarian method gives.
+        assert_eq!(distinct_row_minima(&[], 0), Some(Vec::new()));
+        assert_eq!(assignment(&[], 0), Vec::<usize>::new());
     }
 
     fn permute(p: &mut Vec<usize>, k: usize, visit: &mut dyn FnMut(&[usize])) {
