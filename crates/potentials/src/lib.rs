@@ -73,6 +73,20 @@ pub use relaxation::{Relaxation, RelaxationTracker};
 pub use valence::{Valence, ValenceOptions};
 pub use worker::WorkerPotential;
 
+/// A new private directory `$TMPDIR/curvhop-KIND-PID-N` for an engine's
+/// files (unique in the process), by its absolute path: an in-process xtb
+/// setup on another thread changes the working directory, so a relative
+/// `TMPDIR` would be resolved again from elsewhere. The error names the
+/// directory.
+pub(crate) fn new_scratch_directory(kind: &str) -> Result<std::path::PathBuf, String> {
+    static MADE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let directory = std::env::temp_dir().join(format!("curvhop-{kind}-{}-{n}", std::process::id()));
+    std::fs::create_dir_all(&directory)
+        .and_then(|()| std::path::absolute(&directory))
+        .map_err(|error| format!("cannot make the directory {}: {error}", directory.display()))
+}
+
 impl From<atoms::NeighbourError> for PotentialError {
     fn from(error: atoms::NeighbourError) -> Self {
         PotentialError::Unsupported {

@@ -256,22 +256,10 @@ impl WorkerPotential {
 
     /// Spawn a worker in a new scratch directory and say hello; the worker and the model's name.
     fn start(&self) -> Result<(Worker, String), PotentialError> {
-        // Unique in the process: several models (composite parts) may run workers.
-        static DIRECTORIES: AtomicUsize = AtomicUsize::new(0);
         self.started.fetch_add(1, Ordering::Relaxed);
-        let n = DIRECTORIES.fetch_add(1, Ordering::Relaxed);
-        let scratch =
-            std::env::temp_dir().join(format!("curvhop-worker-{}-{n}", std::process::id()));
-        // Absolute, as every path used while walkers compute: an in-process
-        // xtb setup on another thread changes the working directory.
-        let scratch = std::fs::create_dir_all(&scratch)
-            .and_then(|()| std::path::absolute(&scratch))
-            .map_err(|error| {
-                self.engine_error(format!(
-                    "cannot make the worker's directory {}: {error}",
-                    scratch.display()
-                ))
-            })?;
+        // Unique in the process: several models (composite parts) may run workers.
+        let scratch = crate::new_scratch_directory("worker")
+            .map_err(|message| self.engine_error(format!("the worker's scratch: {message}")))?;
         let stderr = File::create(scratch.join(STDERR_FILE)).map_err(|error| {
             self.engine_error(format!(
                 "cannot make {}: {error}",

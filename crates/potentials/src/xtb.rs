@@ -447,7 +447,7 @@ impl Xtb {
             let lock = ffi::lock_library();
             ffi::Engine::new(api, &lock, options.log.as_deref()).map_err(XtbError::Library)?
         };
-        let scratch = scratch_directory()?;
+        let scratch = crate::new_scratch_directory("xtb").map_err(XtbError::Library)?;
         Ok(Self {
             name: format!("xtb:{}", options.method),
             library: api.location.clone(),
@@ -579,23 +579,6 @@ impl Xtb {
             ))),
         }
     }
-}
-
-/// A new private directory for one model's setup files.
-fn scratch_directory() -> Result<PathBuf, XtbError> {
-    static MADE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let directory = std::env::temp_dir().join(format!("curvhop-xtb-{}-{n}", std::process::id()));
-    let failed = |error: std::io::Error| {
-        XtbError::Library(format!(
-            "cannot make the scratch directory {}: {error}",
-            directory.display()
-        ))
-    };
-    std::fs::create_dir_all(&directory).map_err(failed)?;
-    // A relative TMPDIR would otherwise be resolved again inside a setup,
-    // from the scratch directory itself.
-    std::path::absolute(&directory).map_err(failed)
 }
 
 /// Run `work` with the process's working directory changed to `directory`,
