@@ -2,6 +2,16 @@
 //! (TRIC-like CDICs), after geomeTRIC (Wang & Song, J. Chem. Phys. 144,
 //! 214108 (2016)).
 //!
+//! **Cartesian start.** While the largest force on a free atom is at or
+//! above `RelaxOptions::internal_from_fmax` (0.5 eV/Å by default) the steps
+//! are L-BFGS steps in Cartesian coordinates (with its energy backtracking
+//! and per-atom maximum step); from the first step below it on, the steps
+//! below. A basin-hopping trial often starts with atoms pressed together:
+//! CDIC steps with the model Hessian resolve that clash by turning whole
+//! torsions, mostly back to the minimum the trial was made from, where
+//! Cartesian descent pushes the atoms in contact apart and stays in the
+//! trial's own basin more often (BENCHMARKS.md, "relax: basin fidelity").
+//!
 //! **Coordinates.** The free atoms of elements that form covalent molecules
 //! (H, B, C, N, O, F, Si, P, S, Cl, As, Se, Br, Te, I) are split into
 //! fragments over their covalent bonds; each fragment of two or more atoms
@@ -113,7 +123,8 @@ use faer::linalg::solvers::{DenseSolveCore, PartialPivLu, Solve};
 use faer::{Mat, Side};
 use internals::{Connectivity, Geometry, Kind, PrimitiveSet};
 
-use super::{Objective, Point, RelaxError};
+use super::lbfgs::Lbfgs;
+use super::{Objective, Point, RelaxError, RelaxOptions};
 
 /// Hartree in eV.
 const HARTREE: f64 = 27.211_386_245_988;
@@ -876,15 +887,21 @@ pub(super) struct Internal {
     trust: f64,
     state: Option<State>,
     trial: Point,
+    /// The Cartesian L-BFGS of the first steps, until the largest force falls below `from_fmax`.
+    cartesian: Option<Box<Lbfgs>>,
+    /// The largest force (eV/Å) below which the CDIC steps begin.
+    from_fmax: f64,
 }
 
 impl Internal {
-    pub(super) fn new(n: usize) -> Self {
+    pub(super) fn new(options: &RelaxOptions, n: usize) -> Self {
         Self {
             dic: DicOptions::default(),
             trust: TRUST_MAX,
             state: None,
             trial: Point::zeros(n),
+            cartesian: (options.internal_from_fmax > 0.0).then(|| Box::new(Lbfgs::new(options, n))),
+            from_fmax: options.internal_from_fmax,
         }
     }
 
@@ -893,6 +910,13 @@ impl Internal {
         objective: &mut Objective<'_>,
         point: &mut Point,
     ) -> Result<(), RelaxError> {
+        if let Some(cartesian) = &mut self.cartesian {
+            if super::largest_atom_norm(&point.gradient) >= self.from_fmax {
+                return cartesian.step(objective, point);
+            }
+            // Once in CDICs the relaxation stays there, also if a force grows again.
+            self.cartesian = None;
+        }
         let coordinates_error =
             |step: usize| move |error: DicError| RelaxError::Coordinates { step, error };
         let step_index = objective.step;

@@ -48,7 +48,8 @@ pub enum OptimizerKind {
     Bfgs,
     /// ASE's `FIRE` (fast inertial relaxation engine) with ASE's defaults.
     Fire,
-    /// Quasi-Newton in complete delocalized internal coordinates (CDICs with a model Hessian; see `internal.rs`).
+    /// Quasi-Newton in complete delocalized internal coordinates (CDICs with a model Hessian; see `internal.rs`),
+    /// after Cartesian L-BFGS steps while the largest force is above [`RelaxOptions::internal_from_fmax`].
     Internal,
 }
 
@@ -161,6 +162,18 @@ impl Default for FireOptions {
     }
 }
 
+/// The largest force (eV/Å) below which the internal optimizer leaves its
+/// Cartesian L-BFGS steps for CDIC steps ([`RelaxOptions::internal_from_fmax`]).
+///
+/// A basin-hopping trial starts far from any minimum, often with atoms
+/// pressed together. Quasi-Newton steps in CDICs with a model Hessian then
+/// resolve the clash by turning whole torsions, mostly back towards the
+/// minimum the trial came from; Cartesian L-BFGS pushes the atoms in contact
+/// apart, closer to the steepest-descent path into the trial's own basin.
+/// Once the forces are small, CDIC steps converge the soft torsional end of
+/// the relaxation in far fewer gradients (BENCHMARKS.md, "relax: basin fidelity").
+pub const DEFAULT_INTERNAL_FROM_FMAX: f64 = 0.5;
+
 /// How to relax: optimizer, convergence threshold and safeguards.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -185,6 +198,10 @@ pub struct RelaxOptions {
     pub divergence_per_atom: f64,
     /// FIRE's parameters.
     pub fire: FireOptions,
+    /// The internal optimizer takes L-BFGS steps in Cartesian coordinates
+    /// until the largest force on a free atom falls below this (eV/Å), then
+    /// quasi-Newton steps in CDICs; 0: CDIC steps from the start.
+    pub internal_from_fmax: f64,
     /// The optimizer to restart with, from the same start, when `optimizer`
     /// ends on a singularity or finds no downhill step; none when it is
     /// `optimizer` itself (the same deterministic walk would fail again).
@@ -204,6 +221,7 @@ impl Default for RelaxOptions {
             max_energy_rise: 1e-4,
             divergence_per_atom: 1e3,
             fire: FireOptions::default(),
+            internal_from_fmax: DEFAULT_INTERNAL_FROM_FMAX,
             fallback: Fallback::default(),
         }
     }
@@ -238,12 +256,17 @@ impl RelaxOptions {
                 });
             }
         }
-        if !(self.max_energy_rise.is_finite() && self.max_energy_rise >= 0.0) {
-            return Err(RelaxError::InvalidOption {
-                key: "max_energy_rise",
-                value: self.max_energy_rise.to_string(),
-                expected: "a finite number ≥ 0",
-            });
+        for (key, value) in [
+            ("max_energy_rise", self.max_energy_rise),
+            ("internal_from_fmax", self.internal_from_fmax),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(RelaxError::InvalidOption {
+                    key,
+                    value: value.to_string(),
+                    expected: "a finite number ≥ 0",
+                });
+            }
         }
         if !(0.0..=1.0).contains(&self.fire.alpha_start) {
             return Err(RelaxError::InvalidOption {
@@ -778,7 +801,7 @@ impl Method {
             OptimizerKind::Bfgs => Method::Bfgs(Box::new(bfgs::Bfgs::new(options, dimension))),
             OptimizerKind::Fire => Method::Fire(fire::Fire::new(options, dimension)),
             OptimizerKind::Internal => {
-                Method::Internal(Box::new(internal::Internal::new(dimension)))
+                Method::Internal(Box::new(internal::Internal::new(options, dimension)))
             }
         }
     }

@@ -403,7 +403,7 @@ fn a_pole_of_the_energy_is_named_a_singularity_not_inconsistent_forces() {
 fn bad_options_are_named() {
     let model = bowl(2);
     let start = displaced_start(&model);
-    let cases: [(&str, RelaxOptions); 4] = [
+    let cases: [(&str, RelaxOptions); 6] = [
         (
             "fmax",
             RelaxOptions {
@@ -422,6 +422,20 @@ fn bad_options_are_named() {
             "memory",
             RelaxOptions {
                 memory: 0,
+                ..RelaxOptions::default()
+            },
+        ),
+        (
+            "internal_from_fmax",
+            RelaxOptions {
+                internal_from_fmax: -0.1,
+                ..RelaxOptions::default()
+            },
+        ),
+        (
+            "internal_from_fmax",
+            RelaxOptions {
+                internal_from_fmax: f64::NAN,
                 ..RelaxOptions::default()
             },
         ),

@@ -5,7 +5,9 @@
 //! relaxes in Cartesian coordinates, are in `relax.rs` with every optimizer.)
 
 use atoms::Structure;
-use curvhop_relax::{OptimizerKind, RelaxOptions, Relaxed, relax};
+use curvhop_relax::{
+    DEFAULT_INTERNAL_FROM_FMAX, OptimizerKind, RelaxOptions, Relaxed, relax, relax_further,
+};
 use potentials::composite::{Part, sub_structure};
 use potentials::{Composite, CouplingOptions, Emt, LennardJonesCoupling, Potential, Valence};
 use rand::SeedableRng;
@@ -74,15 +76,27 @@ fn adsorbate_model(s: &Structure) -> Composite {
 }
 
 fn run(model: &dyn Potential, start: &Structure, kind: OptimizerKind, fmax: f64) -> Relaxed {
+    run_with(model, start, kind, fmax, DEFAULT_INTERNAL_FROM_FMAX)
+}
+
+/// [`run`] with the internal optimizer's `internal_from_fmax` (eV/Å; 0: CDIC steps from the start).
+fn run_with(
+    model: &dyn Potential,
+    start: &Structure,
+    kind: OptimizerKind,
+    fmax: f64,
+    internal_from_fmax: f64,
+) -> Relaxed {
     let options = RelaxOptions {
         optimizer: kind,
         fmax,
         max_steps: 5000,
+        internal_from_fmax,
         ..RelaxOptions::default()
     };
     let relaxed = match relax(model, start, &options) {
         Ok(r) => r,
-        Err(error) => panic!("{kind}: {error}"),
+        Err(error) => panic!("{kind} (internal from fmax {internal_from_fmax}): {error}"),
     };
     assert!(
         relaxed.converged,
@@ -107,6 +121,8 @@ fn same_minimum(model: &dyn Potential, start: &Structure, fmax: f64) -> (Relaxed
 /// `degenerate` (eV): from a violent start which of two nearly degenerate
 /// minima an optimizer reaches depends on its path; the internal
 /// optimizer's end must still be a minimum (relaxed on, it moves < 1e-4 eV).
+/// The internal optimizer is checked with its Cartesian start and, so that
+/// the CDIC steps are checked from every start too, without it.
 fn same_minimum_within(
     model: &dyn Potential,
     start: &Structure,
@@ -114,7 +130,28 @@ fn same_minimum_within(
     degenerate: f64,
 ) -> (Relaxed, Relaxed) {
     let lbfgs = run(model, start, OptimizerKind::Lbfgs, fmax);
-    let internal = run(model, start, OptimizerKind::Internal, fmax);
+    let mut internal = None;
+    for from_fmax in [0.0, DEFAULT_INTERNAL_FROM_FMAX] {
+        internal = Some(same_minimum_as(
+            model, start, fmax, degenerate, &lbfgs, from_fmax,
+        ));
+    }
+    match internal {
+        Some(internal) => (lbfgs, internal),
+        None => unreachable!("two settings were checked"),
+    }
+}
+
+/// The internal optimizer's end (with `from_fmax`) against `lbfgs`'s, as [`same_minimum_within`] says.
+fn same_minimum_as(
+    model: &dyn Potential,
+    start: &Structure,
+    fmax: f64,
+    degenerate: f64,
+    lbfgs: &Relaxed,
+    from_fmax: f64,
+) -> Relaxed {
+    let internal = run_with(model, start, OptimizerKind::Internal, fmax, from_fmax);
     println!(
         "evaluations: lbfgs {} internal {}; energies {:.6} {:.6} eV",
         lbfgs.evaluations, internal.evaluations, lbfgs.energy, internal.energy
@@ -127,8 +164,12 @@ fn same_minimum_within(
             OptimizerKind::Bfgs,
             fmax / 100.0,
         );
+        // CDIC steps end in a minimum. With the Cartesian start, the end can
+        // lie on the flat stretch where L-BFGS's does (methane pressed into
+        // the slab: 26 meV above the minimum that both relax on to, L-BFGS's
+        // own end 79 meV): there only the minimum relaxed on to is compared.
         assert!(
-            (internal_further.energy - internal.energy).abs() < 1e-4,
+            from_fmax > 0.0 || (internal_further.energy - internal.energy).abs() < 1e-4,
             "the internal optimizer's end {} eV relaxes on to {} eV",
             internal.energy,
             internal_further.energy
@@ -158,7 +199,47 @@ fn same_minimum_within(
         }
     }
     assert_eq!(internal.structure.fixed, start.fixed);
-    (lbfgs, internal)
+    internal
+}
+
+/// A constrained-DIC trial of retinoic acid (25 % of the DICs, dr 2.5, made
+/// by `curvhop move` from the valence model's minimum) with atoms pressed
+/// together: steepest descent takes it to a minimum 0.18 eV above the one it
+/// was made from. CDIC steps from the start turn the torsions back into that
+/// minimum; with its Cartesian start the internal optimizer stays in the
+/// trial's own basin.
+#[test]
+fn a_clashing_trial_is_relaxed_into_its_own_basin() {
+    let reference = read("retinoic_acid.extxyz");
+    let model = valence(&reference);
+    let trial = read("retinoic_acid_clashing_trial.extxyz");
+    // Each end relaxed on by small L-BFGS steps to a tight fmax, so that two
+    // ends in one basin give one energy.
+    let tight = RelaxOptions {
+        fmax: 1e-5,
+        max_step: 0.02,
+        max_steps: 100_000,
+        ..RelaxOptions::default()
+    };
+    let settled = |relaxed: &Relaxed| match relax_further(&model, &relaxed.structure, &tight) {
+        Ok(r) if r.converged => r.energy,
+        Ok(r) => panic!("not settled: fmax {}", r.fmax),
+        Err(error) => panic!("{error}"),
+    };
+    let start = settled(&run(&model, &reference, OptimizerKind::Lbfgs, 1e-3));
+    let with_start = run(&model, &trial, OptimizerKind::Internal, 0.025);
+    let cdic_only = run_with(&model, &trial, OptimizerKind::Internal, 0.025, 0.0);
+    let (with_start, cdic_only) = (settled(&with_start), settled(&cdic_only));
+    println!("start {start:.6} eV, internal {with_start:.6} eV, CDIC steps only {cdic_only:.6} eV");
+    // Steepest descent's minimum (xtask bench relax: 1.643850 eV).
+    assert!(
+        (with_start - 1.643850).abs() < 1e-4,
+        "internal ends at {with_start} eV"
+    );
+    assert!(
+        (cdic_only - start).abs() < 1e-4,
+        "CDIC steps from the start end at {cdic_only} eV, not the start's {start} eV"
+    );
 }
 
 #[test]
