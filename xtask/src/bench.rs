@@ -29,6 +29,7 @@ type Group = fn() -> Result<Vec<Row>>;
 const GROUPS: &[(&str, Group)] = &[
     ("neighbours", crate::neighbours::run),
     ("relax", crate::relax::run),
+    ("relax-search", crate::relax_search::run),
     ("potentials", crate::potentials::run),
     ("internals", crate::internals::run),
     ("dic", crate::dic::run),

@@ -30,6 +30,7 @@ mod neighbours;
 mod paper;
 mod potentials;
 mod relax;
+mod relax_search;
 mod relax_trials;
 mod search;
 mod valence;
