@@ -173,8 +173,8 @@ pub fn run() -> Result<Vec<Row>> {
                     "share of relaxations ending in the current minimum",
                 ),
                 (
-                    1e3 * found / spent,
-                    "distinct intact minima per 1000 evaluations",
+                    1e3 * recounted / spent,
+                    "distinct intact minima (relaxed on and grouped again) per 1000 evaluations",
                 ),
             ] {
                 rows.push(Row {
