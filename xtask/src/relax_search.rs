@@ -14,20 +14,22 @@ use std::process::Command;
 
 use anyhow::{Context, Result, ensure};
 use atoms::{InfoValue, Structure};
-use minima::classify::Molecules;
-use minima::store::{Comparer, DuplicateOptions};
+use minima::store::Comparer;
 use potentials::{Potential, Valence};
-use relax::{OptimizerKind, RelaxOptions, relax_further};
+use relax::{OptimizerKind, RelaxOptions, relax, relax_further};
 
 use crate::bench::{Row, curvhop_program, project_root};
+use crate::relax_trials::{comparer, finish_options};
 
 /// Seeds of each optimizer's search.
 const SEEDS: [u64; 2] = [1, 2];
 
-/// The search's config with `optimizer` and `seed` (the structure by absolute path).
+/// The search's config with `optimizer` and `seed` (the structure by
+/// absolute path, a TOML literal string: no escapes).
 fn config(structure: &Path, optimizer: OptimizerKind, seed: u64) -> String {
+    let structure = structure.display();
     format!(
-        "structure = {structure:?}\nseed = {seed}\n\n[potential]\nkind = \"valence\"\n\n\
+        "structure = '{structure}'\nseed = {seed}\n\n[potential]\nkind = \"valence\"\n\n\
          [search]\nsteps = 100\ntemperature = 300.0\nnew_contacts = \"relax\"\n\n\
          [relax]\noptimizer = \"{optimizer}\"\n\n\
          [moves]\ncoords = \"dic\"\nfraction = 0.25\nstep_width = 2.0\nconstrain = [\"stretches\"]\n"
@@ -70,21 +72,20 @@ fn returns(steps_log: &str) -> Result<Returns> {
 
 /// The intact minima of `minima.extxyz` relaxed on to fmax 1e-5 eV/Å and
 /// grouped by curvhop's minima identity: how many distinct ones there are.
-fn recount(model: &dyn Potential, start: &Structure, minima_file: &Path) -> Result<usize> {
-    let tight = RelaxOptions {
-        fmax: 1e-5,
-        max_step: 0.02,
-        max_steps: 100_000,
-        ..RelaxOptions::default()
-    };
-    let molecules = Molecules::detect(start, 0.5)?;
-    let comparer = Comparer::for_molecules(start, &molecules, DuplicateOptions::default())?;
+fn recount(model: &dyn Potential, comparer: &Comparer, minima_file: &Path) -> Result<usize> {
     let mut distinct: Vec<(Structure, f64)> = Vec::new();
     for minimum in atoms::io::read_file(minima_file)? {
         if minimum.info.get("intact") != Some(&InfoValue::Bool(true)) {
             continue;
         }
-        let settled = relax_further(model, &minimum, &tight)?;
+        let settled = relax_further(model, &minimum, &finish_options())?;
+        ensure!(
+            settled.converged,
+            "{}: minimum {:?} did not relax on to fmax {} eV/Å",
+            minima_file.display(),
+            minimum.info.get("minimum"),
+            finish_options().fmax
+        );
         let mut known = false;
         for (structure, energy) in &distinct {
             if comparer.same(structure, *energy, &settled.structure, settled.energy)? {
@@ -109,6 +110,9 @@ pub fn run() -> Result<Vec<Row>> {
         "retinoic acid, valence; constrained DIC 25 %, dr 2.0, new contacts relaxed, 100 steps";
     let start = atoms::io::read_first(&structure)?;
     let model = Valence::new(&start)?;
+    // As a search builds its comparer: from its relaxed start.
+    let relaxed_start = relax(&model, &start, &RelaxOptions::default())?;
+    let comparer = comparer(&relaxed_start.structure)?;
     let mut rows = Vec::new();
     let mut totals = Vec::new();
     for optimizer in [
@@ -150,7 +154,7 @@ pub fn run() -> Result<Vec<Row>> {
             let found = number("unique_intact_minima")?;
             let spent = number("energy_evaluations")?;
             let counts = returns(&std::fs::read_to_string(out.join("steps.jsonl"))?)?;
-            let recounted = recount(&model, &start, &out.join("minima.extxyz"))? as f64;
+            let recounted = recount(&model, &comparer, &out.join("minima.extxyz"))? as f64;
             eprintln!(
                 "{optimizer} seed {seed}: {found} distinct intact minima ({recounted} relaxed on \
                  to 1e-5 eV/Å), {spent} evaluations, {} of {} relaxations back in the current minimum",

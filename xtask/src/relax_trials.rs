@@ -14,15 +14,17 @@
 //! trial's own basin: the minimum steepest descent reaches (`descend`,
 //! steps of at most 0.02 Å per atom), both ends relaxed on to fmax 1e-5
 //! and compared by curvhop's minima identity. A second descent with half
-//! the step checks that the reference does not depend on its step. (An
+//! the step shows how often the reference depends on its step (reported,
+//! not used to drop trials). (An
 //! L-BFGS reference with capped steps fails that check: with a quarter of
 //! the step it ends elsewhere on most retinoic-acid trials.) With GFN2-xTB
 //! a descent of thousands of gradients costs too much: no fidelity there.
 //!
 //! The peers compute the model in a `curvhop worker` process
 //! (`xtask/peers/relax_trials.py`), so every code sees the same energies
-//! and forces; their wall time includes the pipe and Python, and their
-//! fidelity is judged by energy alone (±1 meV of the reference's). With
+//! and forces; their wall time includes the pipe and Python. They report
+//! the energy of their end at fmax 0.025 only, which can lie tens of meV
+//! above the minimum it relaxes on to: no fidelity for them. With
 //! GFN2-xTB geomeTRIC computes tblite's GFN2-xTB in Python instead (the
 //! same model where one exists in Python), and ASE's BFGS is not run.
 
@@ -62,7 +64,7 @@ struct System {
     moves: &'static [&'static str],
     /// The peer codes that relax the trials (`xtask/peers/relax_trials.py`).
     peers: &'static str,
-    /// Gradients cost about 0.1 s: `TRIALS_EXPENSIVE` trials, and no check of the reference quench.
+    /// Gradients cost about 0.1 s: `TRIALS_EXPENSIVE` trials, and no reference descent (no fidelity).
     expensive: bool,
 }
 
@@ -233,7 +235,7 @@ const REFERENCE_FMAX: f64 = 1e-5;
 
 /// The tight finish of the reference and of every judged relaxation: L-BFGS
 /// with a largest step of 0.02 Å, from a point whose forces are already small.
-fn finish_options() -> RelaxOptions {
+pub(crate) fn finish_options() -> RelaxOptions {
     RelaxOptions {
         optimizer: OptimizerKind::Lbfgs,
         fmax: REFERENCE_FMAX,
@@ -250,7 +252,8 @@ fn finish_options() -> RelaxOptions {
 /// retaken with half of it. From the largest force `DESCENT_FMAX` on, the
 /// tight finish. Begun at `minimum`, as a basin-hopping step begins its
 /// relaxation. Returns the end, its energy and the gradient evaluations, or
-/// `None` when the descent takes more than `DESCENT_EVALUATIONS`.
+/// `None` when the descent takes more than `DESCENT_EVALUATIONS`, meets a
+/// NaN, or its finish does not converge.
 fn descend(
     model: &dyn Potential,
     minimum: &Structure,
@@ -258,7 +261,7 @@ fn descend(
     cap: f64,
 ) -> Result<Option<(Structure, f64, usize)>> {
     model.begin_relaxation(minimum);
-    let free: Vec<usize> = (0..trial.len()).filter(|&a| !trial.fixed[a]).collect();
+    let free = trial.free_indices();
     let mut here = trial.clone();
     let mut forces = vec![[0.0; 3]; here.len()];
     let mut energy = model.energy_forces(&here, &mut forces)?;
@@ -269,6 +272,9 @@ fn descend(
             .fold(0.0, f64::max)
     };
     let mut fmax = largest(&forces);
+    if !(energy.is_finite() && fmax.is_finite()) {
+        return Ok(None);
+    }
     let mut h = f64::INFINITY;
     let mut next = here.clone();
     let mut next_forces = forces.clone();
@@ -284,7 +290,8 @@ fn descend(
         }
         let next_energy = model.energy_forces(&next, &mut next_forces)?;
         evaluations += 1;
-        if next_energy > energy + DESCENT_NOISE {
+        // A NaN energy counts as a rise.
+        if next_energy.is_nan() || next_energy > energy + DESCENT_NOISE {
             h /= 2.0;
             continue;
         }
@@ -295,6 +302,9 @@ fn descend(
         h *= 1.25;
     }
     let finished = relax_further(model, &here, &finish_options())?;
+    if !finished.converged {
+        return Ok(None);
+    }
     Ok(Some((
         finished.structure,
         finished.energy,
@@ -304,15 +314,30 @@ fn descend(
 
 /// `structure` relaxed on by the tight finish (begun at `minimum`, as in a
 /// basin-hopping step), so that minima reached to fmax 0.025 are compared
-/// with the reference's at the same tightness; its structure and energy.
+/// with the reference's at the same tightness; its structure and energy,
+/// `None` when it does not converge.
 fn settle(
     model: &dyn Potential,
     minimum: &Structure,
     structure: &Structure,
-) -> Result<(Structure, f64, usize)> {
+) -> Result<Option<(Structure, f64)>> {
     model.begin_relaxation(minimum);
     let settled = relax_further(model, structure, &finish_options())?;
-    Ok((settled.structure, settled.energy, settled.evaluations))
+    Ok(settled
+        .converged
+        .then_some((settled.structure, settled.energy)))
+}
+
+/// curvhop's minima identity for structures like `minimum` (a relaxed
+/// start), its molecules found as a search finds them by default.
+pub(crate) fn comparer(minimum: &Structure) -> Result<Comparer> {
+    let bond_tolerance = search::config::SearchOptions::default().bond_tolerance;
+    let molecules = Molecules::detect(minimum, bond_tolerance)?;
+    Ok(Comparer::for_molecules(
+        minimum,
+        &molecules,
+        DuplicateOptions::default(),
+    )?)
 }
 
 /// Up to `TRIALS` (`TRIALS_EXPENSIVE`) trial moves of `minimum` (its file), by seed.
@@ -428,8 +453,8 @@ struct Reference {
 /// Where one code's relaxation of one trial ended, against the reference's.
 #[derive(Clone, Copy)]
 struct Landing {
-    /// In the reference's minimum (curvhop's minima identity; for a peer,
-    /// its energy within `SAME_ENERGY` of the reference's); `None` without a reference.
+    /// In the reference's minimum (curvhop's minima identity); `None`
+    /// without a reference and for the peers.
     in_reference: Option<bool>,
     /// In the minimum the trial was made from.
     in_start: bool,
@@ -518,9 +543,12 @@ pub fn run() -> Result<Vec<Row>> {
         // The start's minimum as tightly converged as the references are.
         model.begin_relaxation(&minimum.structure);
         let start = relax_further(&*model, &minimum.structure, &finish_options())?;
-        let molecules = Molecules::detect(&minimum.structure, 0.5)?;
-        let comparer =
-            Comparer::for_molecules(&minimum.structure, &molecules, DuplicateOptions::default())?;
+        ensure!(
+            start.converged,
+            "{}: the start did not relax to {REFERENCE_FMAX} eV/Å",
+            system.name
+        );
+        let comparer = comparer(&minimum.structure)?;
         let trial_structures = trials
             .iter()
             .map(|path| atoms::io::read_first(path).map_err(anyhow::Error::from))
@@ -600,29 +628,39 @@ pub fn run() -> Result<Vec<Row>> {
             let mut outcomes = Vec::new();
             for ((path, trial), reference) in trials.iter().zip(&trial_structures).zip(&references)
             {
-                let judged = match ours(&*model, &minimum.structure, trial, &relax_options) {
-                    Ok(outcome) => {
+                let relaxed = ours(&*model, &minimum.structure, trial, &relax_options).ok();
+                let judged = match relaxed {
+                    Some(outcome) => {
                         let end = outcome.structure.as_ref().context("relaxed structure")?;
-                        let (settled, energy, _) = settle(&*model, &minimum.structure, end)?;
-                        let in_reference = match reference {
-                            Some(r) => {
-                                Some(comparer.same(&r.structure, r.energy, &settled, energy)?)
-                            }
-                            None => None,
-                        };
-                        let landing = Landing {
-                            in_reference,
-                            in_start: comparer.same(
-                                &start.structure,
-                                start.energy,
-                                &settled,
-                                energy,
-                            )?,
-                            lower: reference.as_ref().map(|r| energy < r.energy - SAME_ENERGY),
+                        // An end that does not relax on counts in no basin.
+                        let landing = match settle(&*model, &minimum.structure, end)? {
+                            Some((settled, energy)) => Landing {
+                                in_reference: match reference {
+                                    Some(r) => Some(comparer.same(
+                                        &r.structure,
+                                        r.energy,
+                                        &settled,
+                                        energy,
+                                    )?),
+                                    None => None,
+                                },
+                                in_start: comparer.same(
+                                    &start.structure,
+                                    start.energy,
+                                    &settled,
+                                    energy,
+                                )?,
+                                lower: reference.as_ref().map(|r| energy < r.energy - SAME_ENERGY),
+                            },
+                            None => Landing {
+                                in_reference: reference.as_ref().map(|_| false),
+                                in_start: false,
+                                lower: reference.as_ref().map(|_| false),
+                            },
                         };
                         Some((outcome, landing))
                     }
-                    Err(_) => None,
+                    None => None,
                 };
                 // Progress, and the per-trial figures behind the means.
                 let name = path.file_name().unwrap_or_default().to_string_lossy();
@@ -652,25 +690,14 @@ pub fn run() -> Result<Vec<Row>> {
         } else {
             peers(&curvhop, &hello, &minimum_path, &trials, system.peers)?
         };
-        // A peer's outcomes come in trial order, one per trial.
-        let mut peer_index: Vec<(String, usize)> = Vec::new();
         for (code, outcome) in peer_outcomes {
-            let k = match peer_index.iter_mut().find(|(c, _)| *c == code) {
-                Some((_, k)) => {
-                    *k += 1;
-                    *k - 1
-                }
-                None => {
-                    peer_index.push((code.clone(), 1));
-                    0
-                }
-            };
-            let reference = references.get(k).and_then(Option::as_ref);
+            // A peer reports its end's energy at fmax 0.025 only, which can lie
+            // tens of meV above the minimum it relaxes on to: no fidelity.
             let judged = outcome.map(|o| {
                 let landing = Landing {
-                    in_reference: reference.map(|r| (o.energy - r.energy).abs() < SAME_ENERGY),
+                    in_reference: None,
                     in_start: false,
-                    lower: reference.map(|r| o.energy < r.energy - SAME_ENERGY),
+                    lower: None,
                 };
                 (o, landing)
             });
@@ -692,7 +719,7 @@ pub fn run() -> Result<Vec<Row>> {
             let mut figures = vec![
                 (with_reference as f64, "trials with a reference"),
                 (reference_evaluations, "evaluations (mean)"),
-                (reference_in_start as f64, "in the start's minimum"),
+                (reference_in_start as f64, "trials in the start's minimum"),
             ];
             if checked > 0 {
                 figures.push((
@@ -727,20 +754,19 @@ pub fn run() -> Result<Vec<Row>> {
                 (done.len() as f64, "converged"),
                 (mean_ms, "ms per relaxation (mean)"),
             ];
-            if with_reference > 0 {
+            if with_reference > 0 && !peer {
                 let fidelity = count(|l| l.in_reference == Some(true)) / with_reference as f64;
                 figures.push((
                     fidelity,
-                    if peer {
-                        "basin fidelity (the reference's energy ±1 meV)"
-                    } else {
-                        "basin fidelity (in the reference's minimum)"
-                    },
+                    "basin fidelity (share in the reference's minimum)",
                 ));
-                figures.push((count(|l| l.lower == Some(true)), "lower than the reference"));
+                figures.push((
+                    count(|l| l.lower == Some(true)),
+                    "trials lower than the reference",
+                ));
             }
             if !peer {
-                figures.push((count(|l| l.in_start), "in the start's minimum"));
+                figures.push((count(|l| l.in_start), "trials in the start's minimum"));
             }
             for (value, unit) in figures {
                 rows.push(Row {
@@ -752,7 +778,7 @@ pub fn run() -> Result<Vec<Row>> {
             }
         }
         let internal = means[0].1;
-        for (code, mean) in &means[1..] {
+        for (code, mean) in means[1..].iter().filter(|(_, mean)| *mean > 0.0) {
             rows.push(Row {
                 case: case.clone(),
                 code: format!("curvhop internal / {code}"),

@@ -49,7 +49,7 @@ pub enum OptimizerKind {
     /// ASE's `FIRE` (fast inertial relaxation engine) with ASE's defaults.
     Fire,
     /// Quasi-Newton in complete delocalized internal coordinates (CDICs with a model Hessian; see `internal.rs`),
-    /// after Cartesian L-BFGS steps while the largest force is above [`RelaxOptions::internal_from_fmax`].
+    /// after Cartesian L-BFGS steps while the largest force is at or above [`RelaxOptions::internal_from_fmax`].
     Internal,
 }
 
@@ -200,7 +200,8 @@ pub struct RelaxOptions {
     pub fire: FireOptions,
     /// The internal optimizer takes L-BFGS steps in Cartesian coordinates
     /// until the largest force on a free atom falls below this (eV/Å), then
-    /// quasi-Newton steps in CDICs; 0: CDIC steps from the start.
+    /// quasi-Newton steps in CDICs; 0: CDIC steps from the start; at or
+    /// below `fmax`: L-BFGS to the end.
     pub internal_from_fmax: f64,
     /// The optimizer to restart with, from the same start, when `optimizer`
     /// ends on a singularity or finds no downhill step; none when it is

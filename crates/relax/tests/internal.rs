@@ -119,8 +119,9 @@ fn same_minimum(model: &dyn Potential, start: &Structure, fmax: f64) -> (Relaxed
 
 /// [`same_minimum`], with the two relaxed-on energies allowed to differ by
 /// `degenerate` (eV): from a violent start which of two nearly degenerate
-/// minima an optimizer reaches depends on its path; the internal
-/// optimizer's end must still be a minimum (relaxed on, it moves < 1e-4 eV).
+/// minima an optimizer reaches depends on its path; with CDIC steps from the
+/// start the internal optimizer's end must still be a minimum (relaxed on,
+/// it moves < 1e-4 eV).
 /// The internal optimizer is checked with its Cartesian start and, so that
 /// the CDIC steps are checked from every start too, without it.
 fn same_minimum_within(
@@ -130,16 +131,16 @@ fn same_minimum_within(
     degenerate: f64,
 ) -> (Relaxed, Relaxed) {
     let lbfgs = run(model, start, OptimizerKind::Lbfgs, fmax);
-    let mut internal = None;
-    for from_fmax in [0.0, DEFAULT_INTERNAL_FROM_FMAX] {
-        internal = Some(same_minimum_as(
-            model, start, fmax, degenerate, &lbfgs, from_fmax,
-        ));
-    }
-    match internal {
-        Some(internal) => (lbfgs, internal),
-        None => unreachable!("two settings were checked"),
-    }
+    same_minimum_as(model, start, fmax, degenerate, &lbfgs, 0.0);
+    let internal = same_minimum_as(
+        model,
+        start,
+        fmax,
+        degenerate,
+        &lbfgs,
+        DEFAULT_INTERNAL_FROM_FMAX,
+    );
+    (lbfgs, internal)
 }
 
 /// The internal optimizer's end (with `from_fmax`) against `lbfgs`'s, as [`same_minimum_within`] says.
@@ -231,7 +232,8 @@ fn a_clashing_trial_is_relaxed_into_its_own_basin() {
     let cdic_only = run_with(&model, &trial, OptimizerKind::Internal, 0.025, 0.0);
     let (with_start, cdic_only) = (settled(&with_start), settled(&cdic_only));
     println!("start {start:.6} eV, internal {with_start:.6} eV, CDIC steps only {cdic_only:.6} eV");
-    // Steepest descent's minimum (xtask bench relax: 1.643850 eV).
+    // Steepest descent's minimum (`cargo xtask bench relax --system ra_valence`,
+    // this file's trial 10: 1.643850 eV).
     assert!(
         (with_start - 1.643850).abs() < 1e-4,
         "internal ends at {with_start} eV"
