@@ -349,6 +349,10 @@ pub struct Summary {
     /// Relaxations that restarted with the fallback optimizer (`[relax] fallback`).
     #[serde(default)]
     pub relax_fallbacks: u64,
+    /// Set when this run was asked to resume but found no checkpoint, so it
+    /// started from the beginning: why (this run only; absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resume_skipped: Option<crate::output::NothingToResume>,
 }
 
 /// Everything needed to continue a search: `checkpoint.json`.
@@ -737,6 +741,8 @@ pub struct Search<'p> {
     elapsed_before: f64,
     started: Instant,
     context: serde_json::Value,
+    /// Why a run asked to resume started from the beginning (see [`Search::set_resume_skipped`]).
+    resume_skipped: Option<crate::output::NothingToResume>,
     /// Steps in a row whose worker died, and the limit (see [`Search::set_max_worker_deaths`]).
     worker_deaths: (u32, u32),
     /// Steps in a row whose model failed, and the limit (see [`Search::set_max_engine_failures`]).
@@ -771,6 +777,7 @@ impl<'p> Search<'p> {
             elapsed_before: 0.0,
             started: Instant::now(),
             context,
+            resume_skipped: None,
             worker_deaths: (0, DEFAULT_MAX_WORKER_DEATHS),
             engine_failures: (0, DEFAULT_MAX_ENGINE_FAILURES),
         })
@@ -821,6 +828,7 @@ impl<'p> Search<'p> {
             elapsed_before: checkpoint.elapsed_seconds,
             started: Instant::now(),
             context: checkpoint.context,
+            resume_skipped: None,
             worker_deaths: (checkpoint.worker_deaths, DEFAULT_MAX_WORKER_DEATHS),
             engine_failures: (checkpoint.engine_failures, DEFAULT_MAX_ENGINE_FAILURES),
         })
@@ -843,6 +851,13 @@ impl<'p> Search<'p> {
     /// across a resume (it is in the checkpoint).
     pub fn set_max_engine_failures(&mut self, limit: u32) {
         self.engine_failures.1 = limit;
+    }
+
+    /// Record that this run was asked to resume but found nothing to
+    /// continue, for `reason`, and so starts from the beginning: the
+    /// summary's `resume_skipped` (not in the checkpoint; no result changes).
+    pub fn set_resume_skipped(&mut self, reason: crate::output::NothingToResume) {
+        self.resume_skipped = Some(reason);
     }
 
     /// The loop's settings.
@@ -920,6 +935,7 @@ impl<'p> Search<'p> {
             move_seconds: t.move_seconds,
             engine: self.potential.statistics(),
             relax_fallbacks: t.relax_fallbacks,
+            resume_skipped: self.resume_skipped,
         }
     }
 

@@ -76,20 +76,29 @@ impl DirectoryLock {
 /// only while holding the directory's [`DirectoryLock`], so that no live
 /// run's temporary file is taken.
 pub fn remove_stale_temporaries(directory: &Path) -> Result<usize, OutputError> {
-    let prefixes = [MINIMA_FILE, SUMMARY_FILE, CHECKPOINT_FILE].map(|name| format!(".{name}."));
     let entries = std::fs::read_dir(directory).map_err(io_error(directory))?;
     let mut removed = 0;
     for entry in entries {
         let entry = entry.map_err(io_error(directory))?;
-        let name = entry.file_name();
-        let name = name.to_string_lossy();
-        if name.ends_with(".tmp") && prefixes.iter().any(|p| name.starts_with(p.as_str())) {
+        if is_temporary(&entry.file_name().to_string_lossy()) {
             let path = entry.path();
             std::fs::remove_file(&path).map_err(io_error(&path))?;
             removed += 1;
         }
     }
     Ok(removed)
+}
+
+/// Whether `name` is the temporary file of an atomic write of one of the
+/// search's files (`.NAME.PID.N.tmp`), as [`remove_stale_temporaries`] removes.
+pub(crate) fn is_temporary(name: &str) -> bool {
+    name.ends_with(".tmp")
+        && [MINIMA_FILE, SUMMARY_FILE, CHECKPOINT_FILE]
+            .iter()
+            .any(|file| {
+                name.strip_prefix('.')
+                    .is_some_and(|rest| rest.starts_with(&format!("{file}.")))
+            })
 }
 
 #[cfg(test)]

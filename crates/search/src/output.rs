@@ -184,6 +184,110 @@ pub fn read_checkpoint(directory: &Path) -> Result<Checkpoint, OutputError> {
     Ok(checkpoint)
 }
 
+/// Why `--resume` found nothing to continue in a search directory (then the
+/// search starts from the beginning): `summary.json`'s `resume_skipped`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NothingToResume {
+    /// The directory does not exist.
+    MissingDirectory,
+    /// The directory is empty but for a lock file or a write's temporary files.
+    EmptyDirectory,
+    /// The directory holds files but no `checkpoint.json`, e.g. the outputs
+    /// of a run killed before its first commit.
+    NoCheckpoint,
+}
+
+/// A search directory without a checkpoint, as [`find_checkpoint`] found it;
+/// its `Display` is the one line that tells the user so.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NoCheckpoint {
+    /// The directory, as given.
+    pub directory: PathBuf,
+    /// Why there is nothing to resume.
+    pub reason: NothingToResume,
+    /// The search's output files it holds (of a run that ended before its
+    /// first checkpoint), which a new search replaces.
+    pub outputs: Vec<&'static str>,
+}
+
+impl std::fmt::Display for NoCheckpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let directory = self.directory.display();
+        match self.reason {
+            NothingToResume::MissingDirectory => write!(f, "{directory} does not exist")?,
+            NothingToResume::EmptyDirectory => write!(f, "{directory} is empty")?,
+            NothingToResume::NoCheckpoint if self.outputs.is_empty() => {
+                write!(f, "{directory} has no {CHECKPOINT_FILE}")?
+            }
+            NothingToResume::NoCheckpoint => write!(
+                f,
+                "{directory} has no {CHECKPOINT_FILE}, only {} of a run that ended before its first checkpoint (replaced by this run)",
+                self.outputs.join(", ")
+            )?,
+        }
+        write!(
+            f,
+            ": nothing to resume, starting the search from the beginning"
+        )
+    }
+}
+
+/// What `--resume` finds in a search directory.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Resumable {
+    /// The checkpoint to continue from, as [`read_checkpoint`] reads it.
+    Checkpoint(Box<Checkpoint>),
+    /// No checkpoint: the search is to start from the beginning.
+    Nothing(NoCheckpoint),
+}
+
+/// The checkpoint of `DIR` ([`read_checkpoint`]), or why there is none: the
+/// directory does not exist, is empty, or holds no `checkpoint.json`. Looked
+/// at without the directory's lock: [`RunDirectory::open`] takes it and
+/// refuses a new search where a checkpoint has appeared meanwhile.
+pub fn find_checkpoint(directory: &Path) -> Result<Resumable, OutputError> {
+    let nothing = |reason, outputs| {
+        Ok(Resumable::Nothing(NoCheckpoint {
+            directory: directory.to_path_buf(),
+            reason,
+            outputs,
+        }))
+    };
+    match std::fs::metadata(directory) {
+        Err(error) if error.kind() == io::ErrorKind::NotFound => {
+            return nothing(NothingToResume::MissingDirectory, Vec::new());
+        }
+        Err(error) => return Err(io_error(directory)(error)),
+        Ok(metadata) if !metadata.is_dir() => {
+            return Err(OutputError::NotADirectory(directory.to_path_buf()));
+        }
+        Ok(_) => {}
+    }
+    let path = directory.join(CHECKPOINT_FILE);
+    match std::fs::symlink_metadata(&path) {
+        Ok(_) => return read_checkpoint(directory).map(|c| Resumable::Checkpoint(Box::new(c))),
+        Err(error) if error.kind() == io::ErrorKind::NotFound => {}
+        Err(error) => return Err(io_error(&path)(error)),
+    }
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(directory).map_err(io_error(directory))? {
+        let name = entry.map_err(io_error(directory))?.file_name();
+        let name = name.to_string_lossy();
+        if name != crate::lock::LOCK_FILE && !crate::lock::is_temporary(&name) {
+            names.push(name.into_owned());
+        }
+    }
+    if names.is_empty() {
+        return nothing(NothingToResume::EmptyDirectory, Vec::new());
+    }
+    let outputs = [STEPS_FILE, MINIMA_LOG_FILE, MINIMA_FILE, SUMMARY_FILE]
+        .into_iter()
+        .filter(|file| names.iter().any(|name| name == file))
+        .collect();
+    nothing(NothingToResume::NoCheckpoint, outputs)
+}
+
 /// The minima of `log`: the first `log.count` lines of `DIR/minima.jsonl`
 /// with `log`'s visit counts (lines beyond belong to an interrupted commit).
 fn read_minima_log(directory: &Path, log: &MinimaLog) -> Result<Vec<Minimum>, OutputError> {
