@@ -66,15 +66,25 @@ fn untimed(mut value: serde_json::Value) -> serde_json::Value {
 
 /// Assert that two search directories hold the same results, timing aside.
 pub(crate) fn assert_same_outputs(a: &Path, b: &Path) {
+    assert_same_outputs_but_summary_keys(a, b, &[]);
+}
+
+/// [`assert_same_outputs`] with `keys` left out of both summaries.
+fn assert_same_outputs_but_summary_keys(a: &Path, b: &Path, keys: &[&str]) {
     for file in ["minima.extxyz", "minima.jsonl"] {
         assert_eq!(read(&a.join(file)), read(&b.join(file)), "{file}");
     }
     for file in ["summary.json", "checkpoint.json"] {
-        assert_eq!(
-            untimed(json(&read(&a.join(file)))),
-            untimed(json(&read(&b.join(file)))),
-            "{file}"
-        );
+        let contents = |dir: &Path| {
+            let mut value = untimed(json(&read(&dir.join(file))));
+            if let (Some(map), "summary.json") = (value.as_object_mut(), file) {
+                for key in keys {
+                    map.remove(*key);
+                }
+            }
+            value
+        };
+        assert_eq!(contents(a), contents(b), "{file}");
     }
     let lines = |dir: &Path| -> Vec<serde_json::Value> {
         read(&dir.join("steps.jsonl"))
@@ -652,5 +662,124 @@ fn resume_after_sigkill_between_group_commits_gives_the_uninterrupted_outputs() 
         "--quiet",
     ]);
     assert_same_outputs(&whole, &killed);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--resume` where there is no checkpoint: one line on stderr saying so
+/// and why, then the search from the beginning, ending with the files of an
+/// uninterrupted run (the summary's `resume_skipped` aside, which says why).
+fn resume_without_a_checkpoint(whole: &Path, config: &Path, out: &Path, why: &str, reason: &str) {
+    let output = curvhop(&[
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        out.to_str().unwrap_or(""),
+        "--resume",
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with(&format!("curvhop: {}", out.display()))
+            && stderr.contains(why)
+            && stderr.contains("nothing to resume, starting the search from the beginning"),
+        "expected `{why}`: {stderr}"
+    );
+    assert_eq!(
+        json(&read(&out.join("summary.json")))["resume_skipped"],
+        reason
+    );
+    assert!(
+        json(&read(&whole.join("summary.json")))
+            .get("resume_skipped")
+            .is_none()
+    );
+    assert_same_outputs_but_summary_keys(whole, out, &["resume_skipped"]);
+}
+
+#[test]
+fn resume_in_an_empty_directory_starts_the_search() {
+    let dir = scratch("resume-empty");
+    let config = lj38_config(&dir, 10);
+    let whole = dir.join("whole");
+    run_ok(&[
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        whole.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+    let out = dir.join("empty");
+    if let Err(e) = std::fs::create_dir(&out) {
+        panic!("{e}");
+    }
+    resume_without_a_checkpoint(&whole, &config, &out, "is empty", "empty_directory");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn resume_in_a_missing_directory_starts_the_search() {
+    let dir = scratch("resume-missing");
+    let config = lj38_config(&dir, 10);
+    let whole = dir.join("whole");
+    run_ok(&[
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        whole.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+    let out = dir.join("new").join("out");
+    resume_without_a_checkpoint(&whole, &config, &out, "does not exist", "missing_directory");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The outputs of a run killed before its first checkpoint (another seed's,
+/// so that any of them kept would show; the steps log cut mid-line, a
+/// write's temporary file left, the lock file there) are replaced, none
+/// mixed into the new run's.
+#[test]
+fn resume_where_a_run_died_before_its_first_checkpoint_starts_the_search_afresh() {
+    let dir = scratch("resume-dead");
+    let config = lj38_config(&dir, 10);
+    let c = config.to_str().unwrap_or("");
+    let whole = dir.join("whole");
+    run_ok(&[
+        "search",
+        c,
+        "--out",
+        whole.to_str().unwrap_or(""),
+        "--quiet",
+    ]);
+    let out = dir.join("dead");
+    let o = out.to_str().unwrap_or("");
+    run_ok(&[
+        "search", c, "--out", o, "--seed", "11", "--steps", "14", "--quiet",
+    ]);
+    if let Err(e) = std::fs::remove_file(out.join("checkpoint.json")) {
+        panic!("{e}");
+    }
+    let steps = read(&out.join("steps.jsonl"));
+    let cut = &steps[..steps.len() - steps.len() / 3];
+    let temporary = out.join(".summary.json.99999.0.tmp");
+    for (path, text) in [(out.join("steps.jsonl"), cut), (temporary.clone(), "{")] {
+        if let Err(e) = std::fs::write(&path, text) {
+            panic!("{}: {e}", path.display());
+        }
+    }
+    assert!(out.join(".lock").exists());
+    assert_ne!(
+        read(&out.join("minima.extxyz")),
+        read(&whole.join("minima.extxyz"))
+    );
+    resume_without_a_checkpoint(
+        &whole,
+        &config,
+        &out,
+        "has no checkpoint.json, only steps.jsonl, minima.jsonl, minima.extxyz, summary.json",
+        "no_checkpoint",
+    );
+    assert!(!temporary.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use minima::classify::Molecules;
 use search::config::Config;
-use search::output::{RunDirectory, read_checkpoint};
+use search::output::{Resumable, RunDirectory, find_checkpoint};
 use search::{Observer, ObserverError, Search, StepRecord};
 
 /// Run a basin-hopping search described by a TOML config file.
@@ -26,7 +26,7 @@ pub struct Args {
     /// Seed (overrides `seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Continue the search in the output directory from its checkpoint.
+    /// Continue the search in the output directory from its checkpoint (without one, start it from the beginning).
     #[arg(long)]
     pub resume: bool,
     /// No progress bar or closing line on stderr.
@@ -225,10 +225,18 @@ pub fn run(args: Args) -> Result<()> {
             .molecules(reference)
             .with_context(|| format!("{}: [search] molecules", args.config.display()))
     };
-    let mut search = if args.resume {
-        // The checkpoint is the input of --resume: failing to read it is an
-        // input error (exit code 1), not an output failure.
-        let checkpoint = read_checkpoint(&out).map_err(|error| anyhow::anyhow!("{error}"))?;
+    // The checkpoint is the input of --resume: failing to read it is an
+    // input error (exit code 1), not an output failure. A directory without
+    // one (missing, empty, or left by a run killed before its first commit)
+    // has nothing to resume: the search starts from the beginning, as a new
+    // one in that directory would (same checks, same files).
+    let found = if args.resume {
+        Some(find_checkpoint(&out).map_err(|error| anyhow::anyhow!("{error}"))?)
+    } else {
+        None
+    };
+    let (mut search, nothing) = if let Some(Resumable::Checkpoint(checkpoint)) = found {
+        let checkpoint = *checkpoint;
         let mut changed = Vec::new();
         differences(
             &comparable(checkpoint.context.clone()),
@@ -245,12 +253,30 @@ pub fn run(args: Args) -> Result<()> {
             );
         }
         let molecules = molecules_for(&checkpoint.reference)?;
-        config.resume(potential.as_ref(), checkpoint, molecules)?
+        (
+            config.resume(potential.as_ref(), checkpoint, molecules)?,
+            None,
+        )
     } else {
         let molecules = molecules_for(&structure)?;
-        config.search(potential.as_ref(), structure.clone(), molecules, context)?
+        let mut search =
+            config.search(potential.as_ref(), structure.clone(), molecules, context)?;
+        let nothing = match found {
+            Some(Resumable::Nothing(nothing)) => {
+                search.set_resume_skipped(nothing.reason);
+                Some(nothing)
+            }
+            _ => None,
+        };
+        (search, nothing)
     };
-    let mut directory = RunDirectory::open(&out, args.resume, config.search.group_commit())?;
+    let resume = args.resume && nothing.is_none();
+    let mut directory = RunDirectory::open(&out, resume, config.search.group_commit())?;
+    if let Some(nothing) = &nothing {
+        // Said once the directory is ours (locked, still no checkpoint): a
+        // run live in it was refused above with its own error.
+        eprintln!("curvhop: {nothing}");
+    }
     let show = !args.quiet && std::io::stderr().is_terminal();
     let mut progress = Progress::new(config.search.steps);
     stop_on_signals();
