@@ -347,7 +347,10 @@ pub fn read_steps(
 
 /// When the buffered steps are made durable together with a checkpoint:
 /// after `steps` steps or `seconds` seconds since the last commit, whichever
-/// comes first (checked after every round), and at the end of the run.
+/// comes first (checked after every round), and at the end of the run. The
+/// start's relaxation counts as a step and its own round: one that took
+/// `seconds` is committed before the first step, so a resume never relaxes
+/// it again (`tests/start_commit.rs`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GroupCommit {
     /// Longest time between two commits in seconds (what a crash can cost at most, recomputed).
