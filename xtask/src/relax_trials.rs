@@ -61,7 +61,7 @@ struct System {
     structure: &'static str,
     model: serde_json::Value,
     /// `curvhop move` arguments after the file.
-    moves: &'static [&'static str],
+    moves: Vec<&'static str>,
     /// The peer codes that relax the trials (`xtask/peers/relax_trials.py`).
     peers: &'static str,
     /// Gradients cost about 0.1 s: `TRIALS_EXPENSIVE` trials, and no reference descent (no fidelity).
@@ -75,23 +75,29 @@ fn systems() -> Vec<System> {
                          {"atoms": format!("element:{metal}"), "kind": "emt"}],
                "coupling": {"kind": "lj"}})
     };
-    let dic: &[&str] = &[
-        "--coords",
-        "dic",
-        "--fraction",
-        "0.25",
-        "--step-width",
-        "2.5",
-        "--constrain",
-        "stretches",
-    ];
+    // Constrained (stretches frozen) DIC, or CDIC of subsystem `tag:0`, moves of 25 % at `dr`.
+    let constrained = |coords: &'static str, dr: &'static str| {
+        let mut arguments = vec!["--coords", coords];
+        if coords == "cdic" {
+            arguments.extend(["--subsystem", "tag:0"]);
+        }
+        arguments.extend([
+            "--fraction",
+            "0.25",
+            "--step-width",
+            dr,
+            "--constrain",
+            "stretches",
+        ]);
+        arguments
+    };
     vec![
         System {
             name: "retinoic acid, valence; constrained DIC 25 %, dr 2.5",
             stem: "ra_valence",
             structure: "examples/retinoic_acid.extxyz",
             model: json!({"kind": "valence"}),
-            moves: dic,
+            moves: constrained("dic", "2.5"),
             peers: "ase,geometric",
             expensive: false,
         },
@@ -100,7 +106,7 @@ fn systems() -> Vec<System> {
             stem: "ra_gfnff",
             structure: "examples/retinoic_acid.extxyz",
             model: json!({"kind": "xtb", "method": "gfnff"}),
-            moves: dic,
+            moves: constrained("dic", "2.5"),
             peers: "ase,geometric",
             expensive: false,
         },
@@ -109,7 +115,7 @@ fn systems() -> Vec<System> {
             stem: "ra_gfn2",
             structure: "examples/retinoic_acid.extxyz",
             model: json!({"kind": "xtb", "method": "gfn2"}),
-            moves: dic,
+            moves: constrained("dic", "2.5"),
             // geomeTRIC on tblite's GFN2-xTB (the peer computes it in Python).
             // ASE's BFGS is left out here: on every other system it needs
             // the evaluations curvhop's BFGS needs (the same algorithm), and
@@ -122,18 +128,7 @@ fn systems() -> Vec<System> {
             stem: "beta_au",
             structure: "tests/data/beta_acid_au111_5x5x6.extxyz",
             model: composite("Au"),
-            moves: &[
-                "--coords",
-                "cdic",
-                "--subsystem",
-                "tag:0",
-                "--fraction",
-                "0.25",
-                "--step-width",
-                "1.5",
-                "--constrain",
-                "stretches",
-            ],
+            moves: constrained("cdic", "1.5"),
             peers: "ase,geometric",
             expensive: false,
         },
@@ -142,18 +137,7 @@ fn systems() -> Vec<System> {
             stem: "ch4_ag",
             structure: "examples/ch4_ag111_2x2x4.extxyz",
             model: composite("Ag"),
-            moves: &[
-                "--coords",
-                "cdic",
-                "--subsystem",
-                "tag:0",
-                "--fraction",
-                "0.25",
-                "--step-width",
-                "1.25",
-                "--constrain",
-                "stretches",
-            ],
+            moves: constrained("cdic", "1.25"),
             peers: "ase,geometric",
             expensive: false,
         },
@@ -162,18 +146,7 @@ fn systems() -> Vec<System> {
             stem: "beta_au_dr25",
             structure: "tests/data/beta_acid_au111_5x5x6.extxyz",
             model: composite("Au"),
-            moves: &[
-                "--coords",
-                "cdic",
-                "--subsystem",
-                "tag:0",
-                "--fraction",
-                "0.25",
-                "--step-width",
-                "2.5",
-                "--constrain",
-                "stretches",
-            ],
+            moves: constrained("cdic", "2.5"),
             // The fidelity of curvhop's optimizers only: the peers' counts
             // are those of the dr 1.5 trials above.
             peers: "",
@@ -184,18 +157,7 @@ fn systems() -> Vec<System> {
             stem: "ch4_ag_dr25",
             structure: "examples/ch4_ag111_2x2x4.extxyz",
             model: composite("Ag"),
-            moves: &[
-                "--coords",
-                "cdic",
-                "--subsystem",
-                "tag:0",
-                "--fraction",
-                "0.25",
-                "--step-width",
-                "2.5",
-                "--constrain",
-                "stretches",
-            ],
+            moves: constrained("cdic", "2.5"),
             peers: "",
             expensive: false,
         },
@@ -361,7 +323,7 @@ fn make_trials(
         let status = Command::new(curvhop)
             .arg("move")
             .arg(minimum)
-            .args(system.moves)
+            .args(&system.moves)
             .args(["--seed", &seed.to_string(), "--out"])
             .arg(&out)
             .stdout(std::process::Stdio::null())
