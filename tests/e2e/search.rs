@@ -783,3 +783,44 @@ fn resume_where_a_run_died_before_its_first_checkpoint_starts_the_search_afresh(
     assert!(!temporary.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run that has not committed yet holds its directory: `--resume` there
+/// finds no checkpoint but is refused by the lock, saying so and not that
+/// it starts anew, and the live run's files are left to it.
+#[test]
+fn resume_beside_a_live_run_without_a_checkpoint_is_refused_by_the_lock() {
+    let dir = scratch("resume-live");
+    let commit = "checkpoint_seconds = 1000.0\ncheckpoint_steps = 1000000";
+    let config = lj38_config_committing(&dir, 1_000_000, commit);
+    let c = config.to_str().unwrap_or("");
+    let out = dir.join("out");
+    let o = out.to_str().unwrap_or("");
+    let mut live = Command::new(env!("CARGO_BIN_EXE_curvhop-under-test"))
+        .args(["search", c, "--out", o, "--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    // The steps log is created once the start is relaxed, under the lock.
+    let started = Instant::now();
+    while !out.join("steps.jsonl").exists() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "search did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let second = curvhop(&["search", c, "--out", o, "--resume", "--quiet"]);
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    let checkpointed = out.join("checkpoint.json").exists();
+    live.kill().unwrap_or_else(|e| panic!("{e}")); // SIGKILL
+    let _ = live.wait();
+    assert!(!checkpointed, "the live run committed; nothing was tested");
+    assert_eq!(second.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("in use by another run") && !stderr.contains("nothing to resume"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
