@@ -10,7 +10,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::common::curvhop;
-use crate::search::{assert_same_outputs, json, lj38_config, read, run_ok, scratch};
+use crate::search::{
+    assert_same_outputs, json, lj38_config, read, run_ok, scratch, search_quietly, uninterrupted,
+};
 
 /// `curvhop search CONFIG --out OUT --quiet [--resume]` started in the background.
 fn spawn_search(config: &Path, out: &Path, resume: bool) -> Child {
@@ -62,32 +64,9 @@ fn signal(child: &Child, signal: &str) {
     assert!(status.success(), "kill -{signal} {}", child.id());
 }
 
-/// A scratch directory `name` with an LJ38 config of `steps` steps and the
-/// search run uninterrupted into `DIR/whole`: (directory, config, whole).
-fn uninterrupted(name: &str, steps: u64) -> (PathBuf, PathBuf, PathBuf) {
-    let dir = scratch(name);
-    let config = lj38_config(&dir, steps);
-    let whole = dir.join("whole");
-    run_ok(&[
-        "search",
-        config.to_str().unwrap_or(""),
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
-    (dir, config, whole)
-}
-
 /// `curvhop search CONFIG --out OUT --resume` to the end gives `whole`'s files.
 fn resume_to_the_uninterrupted_outputs(config: &Path, out: &Path, whole: &Path) {
-    run_ok(&[
-        "search",
-        config.to_str().unwrap_or(""),
-        "--out",
-        out.to_str().unwrap_or(""),
-        "--resume",
-        "--quiet",
-    ]);
+    search_quietly(config, out, &["--resume"]);
     assert_same_outputs(whole, out);
 }
 

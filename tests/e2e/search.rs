@@ -95,6 +95,29 @@ fn assert_same_outputs_but_summary_keys(a: &Path, b: &Path, keys: &[&str]) {
     assert_eq!(lines(a), lines(b), "steps.jsonl");
 }
 
+/// A scratch directory `name` with an LJ38 config of `steps` steps and the
+/// search run uninterrupted into `DIR/whole`: (directory, config, whole).
+pub(crate) fn uninterrupted(name: &str, steps: u64) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(name);
+    let config = lj38_config(&dir, steps);
+    let whole = dir.join("whole");
+    search_quietly(&config, &whole, &[]);
+    (dir, config, whole)
+}
+
+/// `curvhop search CONFIG --out OUT EXTRA… --quiet`, which must succeed.
+pub(crate) fn search_quietly(config: &Path, out: &Path, extra: &[&str]) {
+    let mut args = vec![
+        "search",
+        config.to_str().unwrap_or(""),
+        "--out",
+        out.to_str().unwrap_or(""),
+    ];
+    args.extend(extra);
+    args.push("--quiet");
+    run_ok(&args);
+}
+
 pub(crate) fn run_ok(args: &[&str]) {
     let output = curvhop(args);
     assert!(
@@ -211,33 +234,11 @@ fn search_writes_every_output_file() {
 fn resume_after_a_clean_stop_gives_the_uninterrupted_outputs() {
     let dir = scratch("clean");
     let config = lj38_config(&dir, 24);
-    let c = config.to_str().unwrap_or("");
     let whole = dir.join("whole");
     let parts = dir.join("parts");
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        parts.to_str().unwrap_or(""),
-        "--steps",
-        "9",
-        "--quiet",
-    ]);
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        parts.to_str().unwrap_or(""),
-        "--resume",
-        "--quiet",
-    ]);
+    search_quietly(&config, &whole, &[]);
+    search_quietly(&config, &parts, &["--steps", "9"]);
+    search_quietly(&config, &parts, &["--resume"]);
     assert_same_outputs(&whole, &parts);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -344,13 +345,7 @@ fn resume_after_sigkill_gives_the_uninterrupted_outputs() {
     let c = config.to_str().unwrap_or("");
     let whole = dir.join("whole");
     let killed = dir.join("killed");
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
+    search_quietly(&config, &whole, &[]);
 
     let mut child = Command::new(env!("CARGO_BIN_EXE_curvhop-under-test"))
         .args([
@@ -388,14 +383,7 @@ fn resume_after_sigkill_gives_the_uninterrupted_outputs() {
     );
     eprintln!("killed after {done} checkpointed steps of {steps}");
 
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        killed.to_str().unwrap_or(""),
-        "--resume",
-        "--quiet",
-    ]);
+    search_quietly(&config, &killed, &["--resume"]);
     assert_same_outputs(&whole, &killed);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -495,13 +483,7 @@ fn analyze_writes_a_report_with_plots_and_a_site_map_for_slabs() {
     )
     .unwrap_or_default();
     let out = dir.join("out");
-    run_ok(&[
-        "search",
-        config.to_str().unwrap_or(""),
-        "--out",
-        out.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
+    search_quietly(&config, &out, &[]);
     let output = curvhop(&["analyze", out.to_str().unwrap_or(""), "--json"]);
     assert!(
         output.status.success(),
@@ -597,13 +579,7 @@ fn resume_after_sigkill_between_group_commits_gives_the_uninterrupted_outputs() 
     let c = config.to_str().unwrap_or("");
     let whole = dir.join("whole");
     let killed = dir.join("killed");
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
+    search_quietly(&config, &whole, &[]);
 
     let mut child = Command::new(env!("CARGO_BIN_EXE_curvhop-under-test"))
         .args([
@@ -653,14 +629,7 @@ fn resume_after_sigkill_between_group_commits_gives_the_uninterrupted_outputs() 
     );
     eprintln!("killed with {done} committed steps of {steps}, {lines} lines logged");
 
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        killed.to_str().unwrap_or(""),
-        "--resume",
-        "--quiet",
-    ]);
+    search_quietly(&config, &killed, &["--resume"]);
     assert_same_outputs(&whole, &killed);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -700,16 +669,7 @@ fn resume_without_a_checkpoint(whole: &Path, config: &Path, out: &Path, why: &st
 
 #[test]
 fn resume_in_an_empty_directory_starts_the_search() {
-    let dir = scratch("resume-empty");
-    let config = lj38_config(&dir, 10);
-    let whole = dir.join("whole");
-    run_ok(&[
-        "search",
-        config.to_str().unwrap_or(""),
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
+    let (dir, config, whole) = uninterrupted("resume-empty", 10);
     let out = dir.join("empty");
     if let Err(e) = std::fs::create_dir(&out) {
         panic!("{e}");
@@ -720,16 +680,7 @@ fn resume_in_an_empty_directory_starts_the_search() {
 
 #[test]
 fn resume_in_a_missing_directory_starts_the_search() {
-    let dir = scratch("resume-missing");
-    let config = lj38_config(&dir, 10);
-    let whole = dir.join("whole");
-    run_ok(&[
-        "search",
-        config.to_str().unwrap_or(""),
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
+    let (dir, config, whole) = uninterrupted("resume-missing", 10);
     let out = dir.join("new").join("out");
     resume_without_a_checkpoint(&whole, &config, &out, "does not exist", "missing_directory");
     let _ = std::fs::remove_dir_all(&dir);
@@ -741,22 +692,9 @@ fn resume_in_a_missing_directory_starts_the_search() {
 /// mixed into the new run's.
 #[test]
 fn resume_where_a_run_died_before_its_first_checkpoint_starts_the_search_afresh() {
-    let dir = scratch("resume-dead");
-    let config = lj38_config(&dir, 10);
-    let c = config.to_str().unwrap_or("");
-    let whole = dir.join("whole");
-    run_ok(&[
-        "search",
-        c,
-        "--out",
-        whole.to_str().unwrap_or(""),
-        "--quiet",
-    ]);
+    let (dir, config, whole) = uninterrupted("resume-dead", 10);
     let out = dir.join("dead");
-    let o = out.to_str().unwrap_or("");
-    run_ok(&[
-        "search", c, "--out", o, "--seed", "11", "--steps", "14", "--quiet",
-    ]);
+    search_quietly(&config, &out, &["--seed", "11", "--steps", "14"]);
     if let Err(e) = std::fs::remove_file(out.join("checkpoint.json")) {
         panic!("{e}");
     }
