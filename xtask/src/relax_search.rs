@@ -16,10 +16,10 @@ use anyhow::{Context, Result, ensure};
 use atoms::{InfoValue, Structure};
 use minima::store::Comparer;
 use potentials::{Potential, Valence};
-use relax::{OptimizerKind, RelaxOptions, relax, relax_further};
+use relax::{OptimizerKind, RelaxOptions, relax};
 
 use crate::bench::{Row, curvhop_program, project_root};
-use crate::relax_trials::{comparer, finish_options};
+use crate::relax_trials::{comparer, finish_options, settle};
 
 /// Seeds of each optimizer's search.
 const SEEDS: [u64; 2] = [1, 2];
@@ -78,23 +78,23 @@ fn recount(model: &dyn Potential, comparer: &Comparer, minima_file: &Path) -> Re
         if minimum.info.get("intact") != Some(&InfoValue::Bool(true)) {
             continue;
         }
-        let settled = relax_further(model, &minimum, &finish_options())?;
-        ensure!(
-            settled.converged,
-            "{}: minimum {:?} did not relax on to fmax {} eV/Å",
-            minima_file.display(),
-            minimum.info.get("minimum"),
-            finish_options().fmax
-        );
+        let (settled, energy) = settle(model, &minimum, &minimum)?.with_context(|| {
+            format!(
+                "{}: minimum {:?} did not relax on to fmax {} eV/Å",
+                minima_file.display(),
+                minimum.info.get("minimum"),
+                finish_options().fmax
+            )
+        })?;
         let mut known = false;
-        for (structure, energy) in &distinct {
-            if comparer.same(structure, *energy, &settled.structure, settled.energy)? {
+        for (structure, known_energy) in &distinct {
+            if comparer.same(structure, *known_energy, &settled, energy)? {
                 known = true;
                 break;
             }
         }
         if !known {
-            distinct.push((settled.structure, settled.energy));
+            distinct.push((settled, energy));
         }
     }
     Ok(distinct.len())

@@ -278,7 +278,7 @@ fn descend(
 /// basin-hopping step), so that minima reached to fmax 0.025 are compared
 /// with the reference's at the same tightness; its structure and energy,
 /// `None` when it does not converge.
-fn settle(
+pub(crate) fn settle(
     model: &dyn Potential,
     minimum: &Structure,
     structure: &Structure,
@@ -503,13 +503,13 @@ pub fn run() -> Result<Vec<Row>> {
         )?;
         let trials = make_trials(&curvhop, &system, &minimum_path, &directory)?;
         // The start's minimum as tightly converged as the references are.
-        model.begin_relaxation(&minimum.structure);
-        let start = relax_further(&*model, &minimum.structure, &finish_options())?;
-        ensure!(
-            start.converged,
-            "{}: the start did not relax to {REFERENCE_FMAX} eV/Å",
-            system.name
-        );
+        let (start_structure, start_energy) =
+            settle(&*model, &minimum.structure, &minimum.structure)?.with_context(|| {
+                format!(
+                    "{}: the start did not relax to {REFERENCE_FMAX} eV/Å",
+                    system.name
+                )
+            })?;
         let comparer = comparer(&minimum.structure)?;
         let trial_structures = trials
             .iter()
@@ -529,7 +529,7 @@ pub fn run() -> Result<Vec<Row>> {
             let reference = match descent {
                 Some((structure, energy, evaluations)) => {
                     let in_start =
-                        comparer.same(&start.structure, start.energy, &structure, energy)?;
+                        comparer.same(&start_structure, start_energy, &structure, energy)?;
                     eprintln!(
                         "{name} reference: {evaluations} evaluations, {energy:.6} eV{}",
                         if in_start {
@@ -607,8 +607,8 @@ pub fn run() -> Result<Vec<Row>> {
                                     None => None,
                                 },
                                 in_start: comparer.same(
-                                    &start.structure,
-                                    start.energy,
+                                    &start_structure,
+                                    start_energy,
                                     &settled,
                                     energy,
                                 )?,
