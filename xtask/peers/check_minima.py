@@ -11,8 +11,8 @@ search's start, as `curvhop search` does: the valence model takes its reference
 lengths and angles from that structure; atoms fixed in the start stay fixed),
 and the re-relaxed structures are clustered without curvhop's comparer:
 
-- molecules (no periodic axes): heavy atoms only, an RDKit molecule from the
-  XYZ block with `rdDetermineBonds.DetermineConnectivity`; two minima are one
+- molecules (no periodic axes): every atom, hydrogens included, an RDKit
+  molecule from the XYZ block with `rdDetermineBonds.DetermineConnectivity`; two minima are one
   when their energies agree within 5 meV and `rdMolAlign.GetBestRMS` (RMSD
   under the graph's automorphisms after the best rigid superposition) is at
   most 0.125 Å for the structure or its mirror image (curvhop counts mirror
@@ -175,9 +175,9 @@ def rerelax(curvhop, config, start, frame, workdir, index):
     return relaxed
 
 
-def heavy_mol(frame):
-    symbols = [s for s in frame["symbols"] if s != "H"]
-    positions = [p for s, p in zip(frame["symbols"], frame["positions"]) if s != "H"]
+def molecule(frame):
+    symbols = frame["symbols"]
+    positions = frame["positions"]
     block = f"{len(symbols)}\n\n" + "".join(
         f"{s} {p[0]:.10f} {p[1]:.10f} {p[2]:.10f}\n" for s, p in zip(symbols, positions)
     )
@@ -335,11 +335,11 @@ def main():
     else:
         tolerance = args.energy_tolerance if args.energy_tolerance is not None else 5e-3
         for r in relaxed:
-            r["mol"] = heavy_mol(r)
+            r["mol"] = molecule(r)
         clusters = leaders(relaxed, lambda a, b: abs(a["energy"] - b["energy"]) <= tolerance
                            and same_conformer(a["mol"], b["mol"], mirror) <= args.rmsd)
         described = [f"E={relaxed[c[0]]['energy']:.5f} ×{len(c)}" for c in clusters]
-        criterion = (f"heavy-atom GetBestRMS ≤ {args.rmsd} Å{' (or mirror image)' if mirror else ''}"
+        criterion = (f"all-atom GetBestRMS ≤ {args.rmsd} Å{' (or mirror image)' if mirror else ''}"
                      f" and energy within {tolerance * 1e3:g} meV")
 
     reported = summary["unique_intact_minima"]

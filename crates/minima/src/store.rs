@@ -13,13 +13,14 @@
 //! on whether the system has molecules ([`Identity`]):
 //!
 //! - **Conformers** (systems with molecules: a molecule in the gas phase, an
-//!   adsorbate on a surface): the molecules' *heavy* atoms are compared (all
-//!   atoms of a molecule with fewer than three heavy atoms, e.g. CH4 or H2O,
-//!   whose orientation heavy atoms cannot see), and the root-mean-square
-//!   deviation must be at most `rmsd_tolerance` (default 0.125 Å) under some
-//!   permutation that maps the compared atoms' bond graph (the reference's
-//!   molecular bonds among them) onto itself — so rotated methyl groups and
-//!   the swapped oxygens of a carboxylate are one conformer — and
+//!   adsorbate on a surface): every atom of the molecules is compared,
+//!   hydrogens included, and the root-mean-square deviation must be at most
+//!   `rmsd_tolerance` (default 0.125 Å) under some permutation that maps the
+//!   molecules' bond graph (the reference's molecular bonds) onto itself —
+//!   so a methyl group turned by 120° or a carboxylate's two oxygens swapped
+//!   are one conformer, while a methyl turned by 60° (staggered against
+//!   eclipsed) or an OH turned to the other side is another, as the seed
+//!   paper counts conformers — and
 //!   - in the gas phase, the best rigid superposition (Horn's quaternion
 //!     method), and with `mirror_images` the mirror image too; atoms outside
 //!     the molecules, if any, are compared as well;
@@ -106,7 +107,7 @@ pub struct DuplicateOptions {
     /// structures of the same minimum after the best symmetry operation and permutation (Å, or σ).
     pub position_tolerance: f64,
     /// Conformer identity (molecules): largest root-mean-square deviation of the
-    /// compared atoms (heavy atoms) within one minimum (Å).
+    /// compared atoms (every molecule atom) within one minimum (Å).
     pub rmsd_tolerance: f64,
     /// Gas phase only: a minimum and its mirror image count as one (as GMIN counts them).
     pub mirror_images: bool,
@@ -190,8 +191,8 @@ impl From<ClassifyError> for StoreError {
 pub enum Identity {
     /// No molecules: every (free) atom within `position_tolerance`, like atoms interchangeable.
     Atoms,
-    /// Molecules: heavy atoms (all atoms of molecules with < 3 heavy atoms) within
-    /// `rmsd_tolerance` RMSD under the bond graph's automorphisms.
+    /// Molecules: every molecule atom within `rmsd_tolerance` RMSD under the
+    /// bond graph's automorphisms.
     Conformers,
 }
 
@@ -395,15 +396,11 @@ impl Comparer {
             let class = reference.numbers.iter().map(|&z| z as u32).collect();
             (Identity::Atoms, compared, class, Vec::new())
         } else {
-            let mut compared = Vec::new();
-            for molecule in classify::components(molecule_atoms, bonds) {
-                let heavy: Vec<usize> = molecule
-                    .iter()
-                    .copied()
-                    .filter(|&i| reference.numbers[i] > 1)
-                    .collect();
-                compared.extend(if heavy.len() >= 3 { heavy } else { molecule });
-            }
+            // Every atom of the molecules, hydrogens too: an OH turned to the
+            // other side or a methyl turned by 60° is another conformer (the
+            // seed paper counts them), while the automorphisms below make a
+            // methyl turned by 120° the same one.
+            let mut compared = molecule_atoms.to_vec();
             if lattice.is_none() {
                 compared.extend(substrate.iter().copied());
             }
@@ -1488,14 +1485,17 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn conformer_with_rotated_methyls_and_swapped_carboxyl_oxygens_is_one_minimum()
+    fn conformer_with_methyls_turned_by_120_degrees_is_one_minimum_and_by_60_or_an_oh_flip_another()
     -> Result<(), StoreError> {
         let a = retinoic_acid();
         let all: Vec<usize> = (0..a.len()).collect();
         let comparer = Comparer::new(&a, &all, DuplicateOptions::default())?;
         assert_eq!(comparer.identity(), Identity::Conformers);
-        let heavy = a.numbers.iter().filter(|&&z| z > 1).count();
-        assert_eq!(comparer.compared_atoms().len(), heavy);
+        assert_eq!(
+            comparer.compared_atoms(),
+            &all[..],
+            "hydrogens are compared too"
+        );
         let bonds = classify::bonds_among(&a, &all, 0.5)?;
         let hydrogens = |atom: usize| -> Vec<usize> {
             neighbours(&bonds, atom)
@@ -1513,20 +1513,21 @@ pub(crate) mod tests {
             .filter(|&i| a.numbers[i] == 6 && hydrogens(i).len() == 3)
             .collect();
         assert_eq!(methyls.len(), 5, "retinoic acid has five methyl groups");
-        let mut b = a.clone();
-        for &c in &methyls {
-            let Some(x) = heavy_neighbour(c) else {
-                panic!("methyl {c} without a carbon neighbour");
-            };
-            rotate_about_bond(
-                &mut b,
-                x,
-                c,
-                &hydrogens(c),
-                2.0 * std::f64::consts::PI / 3.0,
-            );
-        }
+        let turned_methyls = |angle: f64, which: &[usize]| {
+            let mut b = a.clone();
+            for &c in which {
+                let Some(x) = heavy_neighbour(c) else {
+                    panic!("methyl {c} without a carbon neighbour");
+                };
+                rotate_about_bond(&mut b, x, c, &hydrogens(c), angle);
+            }
+            b
+        };
+        let b = turned_methyls(2.0 * std::f64::consts::PI / 3.0, &methyls);
         assert!(comparer.same(&a, -1.0, &b, -1.0)?);
+        // One methyl turned by 60° (staggered ↔ eclipsed): another conformer.
+        let staggered = turned_methyls(std::f64::consts::PI / 3.0, &methyls[..1]);
+        assert!(!comparer.same(&a, -1.0, &staggered, -1.0)?);
         // The same, moved rigidly.
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
         let r = random_rotation(&mut rng);
@@ -1536,15 +1537,8 @@ pub(crate) mod tests {
             *p = [q[0] + 4.0, q[1] - 2.0, q[2] + 1.0];
         }
         assert!(comparer.same(&a, -1.0, &moved, -1.0)?);
-        // The carboxyl group: its two oxygens swapped (labels exchanged) …
         let oxygens: Vec<usize> = (0..a.len()).filter(|&i| a.numbers[i] == 8).collect();
         assert_eq!(oxygens.len(), 2);
-        let mut swapped = moved.clone();
-        swapped.positions.swap(oxygens[0], oxygens[1]);
-        assert!(comparer.same(&a, -1.0, &swapped, -1.0)?);
-        // … and the whole COOH turned by 180° about its C–C bond (the oxygens
-        // trade places, the hydroxyl hydrogen goes to the other side): one conformer
-        // by its heavy atoms, which atom identity (every atom within 0.1 Å) misses.
         let Some(carboxyl) = (0..a.len()).find(|&i| {
             let around = neighbours(&bonds, i);
             a.numbers[i] == 6 && oxygens.iter().all(|o| around.contains(o))
@@ -1557,13 +1551,29 @@ pub(crate) mod tests {
         else {
             panic!("no chain carbon");
         };
+        // The hydroxyl hydrogen turned to the other side of its C–O bond: another conformer.
+        let Some(&hydroxyl) = oxygens.iter().find(|&&o| !hydrogens(o).is_empty()) else {
+            panic!("no hydroxyl oxygen");
+        };
+        let mut oh_flipped = a.clone();
+        rotate_about_bond(
+            &mut oh_flipped,
+            carboxyl,
+            hydroxyl,
+            &hydrogens(hydroxyl),
+            std::f64::consts::PI,
+        );
+        assert!(!comparer.same(&a, -1.0, &oh_flipped, -1.0)?);
+        // The whole COOH turned by 180° about its C–C bond (the oxygens trade
+        // places, the hydroxyl hydrogen goes to the other side): another
+        // conformer, though its heavy atoms alone superpose.
         let mut group = oxygens.clone();
         for &o in &oxygens {
             group.extend(hydrogens(o));
         }
         let mut flipped = a.clone();
         rotate_about_bond(&mut flipped, chain, carboxyl, &group, std::f64::consts::PI);
-        assert!(comparer.same(&a, -1.0, &flipped, -1.0)?);
+        assert!(!comparer.same(&a, -1.0, &flipped, -1.0)?);
         let atom_identity = Comparer::new(&a, &[], DuplicateOptions::default())?;
         assert_eq!(atom_identity.identity(), Identity::Atoms);
         assert!(!atom_identity.same(&a, -1.0, &flipped, -1.0)?);

@@ -24,7 +24,7 @@
 //!
 //! [duplicates]                     # minima::store::DuplicateOptions
 //! polish_fmax = 0.001              # eV/Å: relax on to this before comparing
-//! rmsd_tolerance = 0.125           # Å, heavy atoms, molecules
+//! rmsd_tolerance = 0.125           # Å, all molecule atoms, molecules
 //! energy_tolerance = 0.001         # eV
 //! ```
 //!
@@ -37,7 +37,7 @@ use std::path::{Path, PathBuf};
 use potentials::config::PotentialConfig;
 use serde::{Deserialize, Serialize};
 
-pub use crate::basin::{Acceptance, NewContacts};
+pub use crate::basin::{Acceptance, Dissociation, NewContacts};
 use crate::basin::{BasinSettings, Checkpoint, Search, SearchError};
 use crate::moves::{MoveCoordinates, MoveError, MoveOptions, TrialMove, build_move};
 use atoms::{Selection, Structure};
@@ -125,6 +125,11 @@ pub struct SearchOptions {
     /// change is a new contact between molecule atoms (default, the seed
     /// paper's rule: it counts as a dissociation) or `"relax"` it.
     pub new_contacts: NewContacts,
+    /// With the dissociation check: `"bonds"` (default) calls a trial with a
+    /// broken molecular bond dissociated (and one with a new contact, as
+    /// `new_contacts` says), `"fragments"` only a trial whose molecule fell
+    /// into fragments (the seed paper's code; `new_contacts` is then moot).
+    pub dissociation: Dissociation,
     /// The molecules (atom selections, the grammar of [`atoms::selection`]); default: the bonded fragments of
     /// H, B, C, N, O, F, Si, P, S, Cl, As, Se, Br, Te, I atoms.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -157,6 +162,7 @@ impl Default for SearchOptions {
             dissociation_check: None,
             accept_dissociated: None,
             new_contacts: NewContacts::Reject,
+            dissociation: Dissociation::Bonds,
             molecules: None,
             bond_tolerance: 0.5,
             checkpoint_seconds: 10.0,
@@ -533,6 +539,7 @@ impl Config {
             dissociation_check,
             accept_dissociated: s.accept_dissociated.unwrap_or(!dissociation_check),
             new_contacts: s.new_contacts,
+            dissociation: s.dissociation,
             seed: self.seed,
         }
     }
