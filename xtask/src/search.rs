@@ -54,6 +54,7 @@ fn one_search(start: &atoms::Structure, with_files: bool) -> Result<(f64, f64, f
         dissociation_check: false,
         accept_dissociated: true,
         new_contacts: search::NewContacts::Reject,
+        dissociation: search::Dissociation::Bonds,
         seed: 1,
     };
     let began = Instant::now();
@@ -233,6 +234,7 @@ fn lj_search_with(
         dissociation_check: false,
         accept_dissociated: true,
         new_contacts: search::NewContacts::Reject,
+        dissociation: search::Dissociation::Bonds,
         seed,
     };
     let dir = scratch_dir("search-scratch")?;

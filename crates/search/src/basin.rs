@@ -149,6 +149,20 @@ pub enum NewContacts {
     Relax,
 }
 
+/// Which displaced trials the dissociation check rejects before relaxation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dissociation {
+    /// A trial with a broken molecular bond (or, with `new_contacts =
+    /// "reject"`, a new contact) is dissociated.
+    #[default]
+    Bonds,
+    /// Only a trial whose molecule's bond graph falls into fragments is
+    /// dissociated (the rule of the seed paper's code); every other trial
+    /// is relaxed, whatever bonds it broke or formed.
+    Fragments,
+}
+
 /// The loop's settings (the `[search]` table, resolved).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BasinSettings {
@@ -168,6 +182,9 @@ pub struct BasinSettings {
     /// change is a new contact.
     #[serde(default)]
     pub new_contacts: NewContacts,
+    /// With the dissociation check on: what makes a trial dissociated.
+    #[serde(default)]
+    pub dissociation: Dissociation,
     /// The run's seed.
     pub seed: u64,
 }
@@ -535,11 +552,20 @@ impl Shared<'_> {
                     outcome.broken_bonds = c.broken.len();
                     outcome.new_contacts = c.formed.len();
                 }
-                let reject = early.as_ref().is_some_and(|c| {
-                    !c.broken.is_empty()
-                        || (!c.formed.is_empty()
-                            && self.settings.new_contacts == NewContacts::Reject)
-                });
+                let reject = early
+                    .as_ref()
+                    .is_some_and(|c| match self.settings.dissociation {
+                        Dissociation::Bonds => {
+                            !c.broken.is_empty()
+                                || (!c.formed.is_empty()
+                                    && self.settings.new_contacts == NewContacts::Reject)
+                        }
+                        // New contacts only join fragments, so the molecules
+                        // fell apart exactly when there are more fragments than molecules.
+                        Dissociation::Fragments => {
+                            c.fragments.len() > self.molecules.groups().len()
+                        }
+                    });
                 if let Some(c) = early.as_ref().filter(|_| reject) {
                     outcome.rejected_before_relax = true;
                     outcome.early_fragments = c.fragments.clone();

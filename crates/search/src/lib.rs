@@ -9,7 +9,7 @@
 //!
 //! use atoms::Structure;
 //! use curvhop_search::moves::{CartesianMove, TrialMove};
-//! use curvhop_search::{Acceptance, BasinSettings, NewContacts, Search, config};
+//! use curvhop_search::{Acceptance, BasinSettings, Dissociation, NewContacts, Search, config};
 //! use minima::classify::Molecules;
 //! use minima::store::DuplicateOptions;
 //! use potentials::LennardJones;
@@ -25,6 +25,7 @@
 //!     dissociation_check: false,
 //!     accept_dissociated: true,
 //!     new_contacts: NewContacts::Relax,
+//!     dissociation: Dissociation::Bonds,
 //!     seed: 7,
 //! };
 //! let potential = LennardJones::default();
@@ -57,7 +58,7 @@ pub mod report;
 pub mod rng;
 
 pub use basin::{
-    Acceptance, BasinSettings, Checkpoint, EngineUnavailable, NewContacts, Search, SearchError,
-    StepRecord, Summary, Totals, WalkerState,
+    Acceptance, BasinSettings, Checkpoint, Dissociation, EngineUnavailable, NewContacts, Search,
+    SearchError, StepRecord, Summary, Totals, WalkerState,
 };
 pub use observe::{NoOutput, Observer, ObserverError};

@@ -54,6 +54,7 @@ fn settings(steps: u64, walkers: usize, seed: u64, acceptance: Acceptance) -> Ba
         dissociation_check: false,
         accept_dissociated: true,
         new_contacts: curvhop_search::NewContacts::Reject,
+        dissociation: curvhop_search::Dissociation::Bonds,
         seed,
     }
 }

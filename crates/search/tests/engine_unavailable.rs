@@ -76,6 +76,7 @@ fn settings() -> BasinSettings {
         dissociation_check: false,
         accept_dissociated: true,
         new_contacts: curvhop_search::NewContacts::Reject,
+        dissociation: curvhop_search::Dissociation::Bonds,
         seed: 11,
     }
 }

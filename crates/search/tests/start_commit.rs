@@ -83,6 +83,7 @@ fn settings(steps: u64) -> BasinSettings {
         dissociation_check: false,
         accept_dissociated: true,
         new_contacts: curvhop_search::NewContacts::Reject,
+        dissociation: curvhop_search::Dissociation::Bonds,
         seed: 4,
     }
 }

@@ -66,6 +66,7 @@ fn a_relative_search_directory_survives_a_change_of_the_working_directory() {
         dissociation_check: false,
         accept_dissociated: true,
         new_contacts: curvhop_search::NewContacts::Reject,
+        dissociation: curvhop_search::Dissociation::Bonds,
         seed: 5,
     };
     let mut search = cluster_search(&potential, None, settings);
