@@ -60,6 +60,17 @@ impl Engine {
         }
     }
 
+    /// The quench both protocols use on this engine, when they share one:
+    /// on the expensive engines the protocols differ only in their moves
+    /// and dissociation rule (a Cartesian BFGS at ~600 gradients per
+    /// relaxation would take days there).
+    fn shared_quench(self) -> Option<&'static str> {
+        match self {
+            Engine::Embedded | Engine::Gfnff => None,
+            Engine::Gfn2 => Some("internal"),
+        }
+    }
+
     fn describe(self) -> &'static str {
         match self {
             Engine::Embedded => {
@@ -73,9 +84,71 @@ impl Engine {
     }
 }
 
+/// Whose way of searching a run follows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Protocol {
+    /// What the paper's code did: first-order (linear) moves applied once,
+    /// no redraw, no shortening; a trial is dissociated only when its
+    /// molecule's bond graph falls into fragments, every other trial is
+    /// relaxed; Cartesian BFGS with the embedded models.
+    Paper,
+    /// curvhop's defaults.
+    Curvhop,
+}
+
+impl Protocol {
+    fn name(self) -> &'static str {
+        match self {
+            Protocol::Paper => "paper",
+            Protocol::Curvhop => "curvhop",
+        }
+    }
+
+    /// The optimizer this protocol relaxes with on `engine` (`None`: curvhop's default).
+    fn optimizer(self, engine: Engine) -> Option<&'static str> {
+        match (engine.shared_quench(), self) {
+            (Some(quench), _) => Some(quench),
+            (None, Protocol::Paper) => Some("bfgs"),
+            (None, Protocol::Curvhop) => None,
+        }
+    }
+
+    /// The optimizer's name for the report.
+    fn optimizer_text(self, engine: Engine) -> String {
+        self.optimizer(engine).map_or_else(
+            || {
+                format!(
+                    "{} (curvhop's default)",
+                    relax::RelaxOptions::default().optimizer.name()
+                )
+            },
+            str::to_string,
+        )
+    }
+
+    /// The protocol's lines of `[search]` (after the bench's own).
+    fn search_toml(self) -> &'static str {
+        match self {
+            Protocol::Paper => "dissociation_check = true\ndissociation = \"fragments\"\n",
+            Protocol::Curvhop => "",
+        }
+    }
+
+    /// The protocol's lines of `[moves]` for curvilinear moves.
+    fn moves_toml(self) -> &'static str {
+        match self {
+            Protocol::Paper => "realize = \"linear\"\nmax_redraws = 0\nshorten_last = false\n",
+            Protocol::Curvhop => "",
+        }
+    }
+}
+
 /// The settings of `cargo xtask bench-paper`.
 struct Options {
     engine: Engine,
+    protocols: Vec<Protocol>,
+    /// Config lines set on top of the protocols' (`TABLE.KEY`, value as TOML).
+    sets: Vec<(String, String, String)>,
     seeds: u64,
     quick: bool,
     only: Option<String>,
@@ -83,12 +156,15 @@ struct Options {
     jobs: usize,
 }
 
-const USAGE: &str = "usage: cargo xtask bench-paper [--engine embedded|gfnff|gfn2] [--seeds N] \
+const USAGE: &str = "usage: cargo xtask bench-paper [--engine embedded|gfnff|gfn2] \
+                     [--protocol paper|curvhop|both] [--set TABLE.KEY=VALUE]... [--seeds N] \
                      [--quick] [--only table1|table2|ch4] [--out DIR] [--jobs N]";
 
 fn parse(args: &[String]) -> Result<Options> {
     let mut options = Options {
         engine: Engine::Embedded,
+        protocols: vec![Protocol::Paper, Protocol::Curvhop],
+        sets: Vec::new(),
         seeds: 5,
         quick: false,
         only: None,
@@ -112,6 +188,32 @@ fn parse(args: &[String]) -> Result<Options> {
                     "gfn2" => Engine::Gfn2,
                     other => bail!("unknown engine `{other}`; {USAGE}"),
                 }
+            }
+            "--protocol" => {
+                options.protocols = match value("--protocol")?.as_str() {
+                    "paper" => vec![Protocol::Paper],
+                    "curvhop" => vec![Protocol::Curvhop],
+                    "both" => vec![Protocol::Paper, Protocol::Curvhop],
+                    other => bail!("unknown protocol `{other}`; {USAGE}"),
+                }
+            }
+            "--set" => {
+                let text = value("--set")?;
+                let parsed = text.split_once('=').and_then(|(path, v)| {
+                    let (table, key) = path.trim().split_once('.')?;
+                    Some((table.to_string(), key.to_string(), v.trim().to_string()))
+                });
+                let Some((table, key, v)) = parsed.filter(|(t, k, v)| {
+                    ["search", "relax", "moves", "duplicates"].contains(&t.as_str())
+                        && !k.is_empty()
+                        && !v.is_empty()
+                }) else {
+                    bail!(
+                        "--set {text}: expected TABLE.KEY=VALUE with TABLE search, relax, moves \
+                         or duplicates and VALUE as TOML writes it (e.g. search.new_contacts='\"relax\"')"
+                    );
+                };
+                options.sets.push((table, key, v));
             }
             "--seeds" => {
                 let text = value("--seeds")?;
@@ -243,7 +345,7 @@ impl Moves {
         )
     }
 
-    fn toml(&self, subsystem: bool) -> String {
+    fn toml(&self, subsystem: bool, protocol: Protocol) -> String {
         let mut text = format!(
             "[moves]\ncoords = \"{}\"\nstep_width = {}\n",
             self.coords, self.step_width
@@ -256,6 +358,7 @@ impl Moves {
             if subsystem && self.coords == "cdic" {
                 text.push_str("subsystems = [\"tag:0\"]\n");
             }
+            text.push_str(protocol.moves_toml());
         }
         text
     }
@@ -265,6 +368,7 @@ impl Moves {
 #[derive(Clone, Debug)]
 struct Run {
     system: System,
+    protocol: Protocol,
     moves: Moves,
     seed: u64,
     steps: u64,
@@ -284,7 +388,7 @@ impl Run {
         }
     }
 
-    fn config(&self, engine: Engine) -> String {
+    fn config(&self, engine: Engine, sets: &[(String, String, String)]) -> String {
         let (potential, surface) = match self.system {
             System::RetinoicAcid => (engine.molecule_potential(), false),
             System::BetaAcidAu => (COMPOSITE_AU, true),
@@ -300,10 +404,46 @@ impl Run {
         if surface {
             text.push_str("molecules = [\"tag:0\"]\n");
         }
+        text.push_str(self.protocol.search_toml());
         text.push_str("[relax]\nfmax = 0.025\n");
-        text.push_str(&self.moves.toml(surface));
-        text
+        if let Some(optimizer) = self.protocol.optimizer(engine) {
+            let _ = writeln!(text, "optimizer = \"{optimizer}\"");
+        }
+        text.push_str(&self.moves.toml(surface, self.protocol));
+        with_sets(&text, sets)
     }
+}
+
+/// `config` with each (table, key, value) of `sets` set: the key's line
+/// replaced where the table has it, else added under the table's header
+/// (or in a new table at the end).
+fn with_sets(config: &str, sets: &[(String, String, String)]) -> String {
+    let mut lines: Vec<String> = config.lines().map(str::to_string).collect();
+    for (table, key, value) in sets {
+        let line = format!("{key} = {value}");
+        let header = format!("[{table}]");
+        let Some(start) = lines.iter().position(|l| l.trim() == header) else {
+            lines.push(header);
+            lines.push(line);
+            continue;
+        };
+        let end = lines[start + 1..]
+            .iter()
+            .position(|l| l.trim_start().starts_with('['))
+            .map_or(lines.len(), |k| start + 1 + k);
+        let existing = (start + 1..end).find(|&i| {
+            lines[i]
+                .split_once('=')
+                .is_some_and(|(k, _)| k.trim() == key.as_str())
+        });
+        match existing {
+            Some(i) => lines[i] = line,
+            None => lines.insert(start + 1, line),
+        }
+    }
+    let mut text = lines.join("\n");
+    text.push('\n');
+    text
 }
 
 /// What one finished run left behind.
@@ -330,7 +470,13 @@ fn read_run(dir: &Path) -> Result<Finished> {
 }
 
 /// Run (or reuse, or continue) every search in `runs`, `jobs` at a time.
-fn run_all(curvhop: &Path, engine: Engine, runs: &[Run], jobs: usize) -> Result<()> {
+fn run_all(
+    curvhop: &Path,
+    engine: Engine,
+    sets: &[(String, String, String)],
+    runs: &[Run],
+    jobs: usize,
+) -> Result<()> {
     let next = Mutex::new(0usize);
     let failures = Mutex::new(Vec::<String>::new());
     let total = runs.len();
@@ -346,7 +492,7 @@ fn run_all(curvhop: &Path, engine: Engine, runs: &[Run], jobs: usize) -> Result<
                     };
                     let Some(run) = runs.get(index) else { return };
                     let began = Instant::now();
-                    let outcome = run_one(curvhop, engine, run);
+                    let outcome = run_one(curvhop, engine, sets, run);
                     let line = match &outcome {
                         Ok(reused) => format!(
                             "[{}/{total}] {:?} {} seed {}: {}",
@@ -386,8 +532,13 @@ fn run_all(curvhop: &Path, engine: Engine, runs: &[Run], jobs: usize) -> Result<
 }
 
 /// One search; `Ok(true)` when a complete earlier run with the same config was reused.
-fn run_one(curvhop: &Path, engine: Engine, run: &Run) -> Result<bool> {
-    let config = run.config(engine);
+fn run_one(
+    curvhop: &Path,
+    engine: Engine,
+    sets: &[(String, String, String)],
+    run: &Run,
+) -> Result<bool> {
+    let config = run.config(engine, sets);
     let config_path = run.dir.join("run.toml");
     let out = run.dir.join("out");
     let same_config = std::fs::read_to_string(&config_path).is_ok_and(|old| old == config);
@@ -940,21 +1091,166 @@ fn site_histograms(sites: &SurfaceSites, panels: &[(String, Vec<[f64; 2]>)]) -> 
 
 // ------------------------------------------------------------------- report
 
-/// A claim of the paper and what this run says of it.
-struct Claim {
-    claim: &'static str,
-    verdict: &'static str,
-    numbers: String,
+/// One comparison a claim rests on, and whether it holds in each seed.
+struct Pair {
+    name: String,
+    holds: Vec<bool>,
 }
 
-fn verdict(holds: bool, reversed: bool) -> &'static str {
-    if holds {
-        "reproduced"
-    } else if reversed {
-        "reversed"
-    } else {
-        "not reproduced"
+impl Pair {
+    /// `name` holds in seed k when `test(a[k], b[k])`.
+    fn new(name: String, a: &[f64], b: &[f64], test: impl Fn(f64, f64) -> bool) -> Self {
+        Self {
+            name,
+            holds: a.iter().zip(b).map(|(&x, &y)| test(x, y)).collect(),
+        }
     }
+
+    fn text(&self) -> String {
+        let n = self.holds.len();
+        let k = self.holds.iter().filter(|&&h| h).count();
+        format!("{} in {k} of {n} seeds", self.name)
+    }
+}
+
+/// Seeds a comparison must hold in for a claim to be reproduced: 4 of 5, 3 of 3.
+fn seeds_needed(seeds: usize) -> usize {
+    (0.8 * seeds as f64).ceil() as usize
+}
+
+/// The verdict rule: *reproduced* when every pair holds in at least
+/// [`seeds_needed`] seeds, *not reproduced* when every pair fails in that
+/// many, *mixed* otherwise; *not testable with this engine* without pairs
+/// (a cell the engine's subset does not run).
+fn verdict_of(pairs: &[Pair]) -> &'static str {
+    if pairs.is_empty() || pairs.iter().any(|p| p.holds.is_empty()) {
+        return "not testable with this engine";
+    }
+    let count = |p: &Pair| p.holds.iter().filter(|&&h| h).count();
+    let need = |p: &Pair| seeds_needed(p.holds.len());
+    if pairs.iter().all(|p| count(p) >= need(p)) {
+        "reproduced"
+    } else if pairs.iter().all(|p| p.holds.len() - count(p) >= need(p)) {
+        "not reproduced"
+    } else {
+        "mixed"
+    }
+}
+
+/// A claim of the paper and what each protocol's runs say of it.
+struct Claim {
+    claim: String,
+    /// Per protocol: its verdict, the pairs, and the numbers behind them.
+    verdicts: Vec<(Protocol, &'static str, String)>,
+}
+
+/// Whether a pair's comparison holds in one seed, from the two cells' values.
+type SeedTest = dyn Fn(f64, f64) -> bool;
+
+/// A claim's test: for one protocol, its pairs and the numbers behind them.
+type ClaimTest<'a> = Box<dyn Fn(Protocol) -> (Vec<Pair>, String) + 'a>;
+
+/// Per-seed metrics of every cell run: (protocol, table, cell slug) → one map per seed.
+type Cells = BTreeMap<(&'static str, &'static str, String), Vec<BTreeMap<&'static str, f64>>>;
+
+/// The per-seed values of `metric` in a cell; empty when the cell was not run.
+fn seed_values(
+    cells: &Cells,
+    p: Protocol,
+    table: &'static str,
+    moves: &Moves,
+    metric: &str,
+) -> Vec<f64> {
+    cells
+        .get(&(p.name(), table, moves.slug()))
+        .map(|runs| {
+            runs.iter()
+                .map(|m| m.get(metric).copied().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Gradient evaluations per distinct intact minimum found (besides the
+/// start) over a cell's runs: their sums' ratio; `None` when none was found.
+fn evaluations_per_minimum(per_run: &[BTreeMap<&'static str, f64>]) -> Option<f64> {
+    let evaluations: f64 = per_run.iter().map(|m| m["energy_evaluations"]).sum();
+    let minima: f64 = per_run
+        .iter()
+        .map(|m| m["unique_intact_minima_besides_start"])
+        .sum();
+    (minima > 0.0).then(|| evaluations / minima)
+}
+
+fn per_minimum_text(value: Option<f64>) -> String {
+    value.map_or_else(|| "—".into(), |v| format!("{:.1}k", v / 1000.0))
+}
+
+/// Where curvhop's protocol goes beyond the paper's in one table: more
+/// distinct intact minima per run, fewer gradient evaluations per minimum.
+fn beyond_the_paper(
+    cells: &Cells,
+    table: &'static str,
+    moves: &[Moves],
+    metric: &str,
+) -> Option<String> {
+    let mut more = Vec::new();
+    let mut not_more = Vec::new();
+    let mut cheaper = Vec::new();
+    let mut not_cheaper = Vec::new();
+    for m in moves {
+        let get = |p: Protocol| cells.get(&(p.name(), table, m.slug()));
+        let (Some(paper), Some(ours)) = (get(Protocol::Paper), get(Protocol::Curvhop)) else {
+            continue;
+        };
+        let avg = |runs: &[BTreeMap<&'static str, f64>]| {
+            runs.iter().map(|r| r[metric]).sum::<f64>() / runs.len().max(1) as f64
+        };
+        let (a, b) = (avg(paper), avg(ours));
+        let label = format!("{} ({a:.1} → {b:.1})", m.label());
+        if b > a {
+            more.push(label)
+        } else {
+            not_more.push(label)
+        }
+        let (ea, eb) = (
+            evaluations_per_minimum(paper),
+            evaluations_per_minimum(ours),
+        );
+        let label = format!(
+            "{} ({} → {})",
+            m.label(),
+            per_minimum_text(ea),
+            per_minimum_text(eb)
+        );
+        match (ea, eb) {
+            (_, Some(b)) if ea.is_none_or(|a| b < a) => cheaper.push(label),
+            _ => not_cheaper.push(label),
+        }
+    }
+    if more.is_empty() && not_more.is_empty() {
+        return None;
+    }
+    let list = |v: &[String]| {
+        if v.is_empty() {
+            "none".to_string()
+        } else {
+            v.join(", ")
+        }
+    };
+    Some(format!(
+        "**Beyond the paper** (mean distinct intact minima per run, paper's protocol → \
+         curvhop's; gradient evaluations per minimum found, the same way): more minima in \
+         {} of {} cells: {}; not more in: {}. Fewer gradients per minimum in {} cells: {}; \
+         not fewer in: {}.\n",
+        more.len(),
+        more.len() + not_more.len(),
+        list(&more),
+        list(&not_more),
+        cheaper.len(),
+        list(&cheaper),
+        list(&not_cheaper),
+    ))
 }
 
 /// Run `cargo xtask bench-paper`.
@@ -963,6 +1259,8 @@ pub fn run(args: &[String]) -> Result<()> {
     let began = Instant::now();
     let root = project_root();
     let curvhop = curvhop_program()?;
+    let engine = options.engine;
+    let protocols = options.protocols.clone();
     let runs_root = root
         .join("target")
         .join(if options.quick {
@@ -970,9 +1268,20 @@ pub fn run(args: &[String]) -> Result<()> {
         } else {
             "paper-runs"
         })
-        .join(options.engine.name());
+        .join(engine.name());
+    // Runs with other settings live apart, so that they never replace the protocols' own.
+    let set_suffix: String = options
+        .sets
+        .iter()
+        .map(|(t, k, v)| {
+            let v: String = v
+                .chars()
+                .filter(|c| c.is_ascii_alphanumeric() || *c == '.' || *c == '-')
+                .collect();
+            format!("+{t}.{k}={v}")
+        })
+        .collect();
     let wants = |table: &str| options.only.as_deref().is_none_or(|t| t == table);
-    let engine = options.engine;
 
     let table1: Vec<(Moves, Option<f64>)> = match engine {
         Engine::Embedded | Engine::Gfnff if wants("table1") => table1_cells(options.quick),
@@ -996,40 +1305,73 @@ pub fn run(args: &[String]) -> Result<()> {
         Vec::new()
     };
     let gas_steps = if options.quick { 20 } else { 100 };
-    let make = |system: System, moves: &Moves, steps: u64, seed: u64, table: &str| Run {
-        system,
-        moves: moves.clone(),
-        seed,
-        steps,
-        dir: runs_root
-            .join(table)
-            .join(format!("{}-seed{seed}", moves.slug())),
-    };
+    let make =
+        |protocol: Protocol, system: System, moves: &Moves, steps: u64, seed: u64, table: &str| {
+            Run {
+                system,
+                protocol,
+                moves: moves.clone(),
+                seed,
+                steps,
+                dir: runs_root
+                    .join(format!("{}{set_suffix}", protocol.name()))
+                    .join(table)
+                    .join(format!("{}-seed{seed}", moves.slug())),
+            }
+        };
     let seeds: Vec<u64> = (1..=options.seeds).collect();
     let mut runs = Vec::new();
-    for (moves, _) in &table1 {
-        for &seed in &seeds {
-            runs.push(make(System::RetinoicAcid, moves, gas_steps, seed, "table1"));
+    for &protocol in &protocols {
+        for (moves, _) in &table1 {
+            for &seed in &seeds {
+                runs.push(make(
+                    protocol,
+                    System::RetinoicAcid,
+                    moves,
+                    gas_steps,
+                    seed,
+                    "table1",
+                ));
+            }
         }
-    }
-    for (moves, _) in &table2 {
-        for &seed in &seeds {
-            runs.push(make(System::BetaAcidAu, moves, gas_steps, seed, "table2"));
+        for (moves, _) in &table2 {
+            for &seed in &seeds {
+                runs.push(make(
+                    protocol,
+                    System::BetaAcidAu,
+                    moves,
+                    gas_steps,
+                    seed,
+                    "table2",
+                ));
+            }
         }
-    }
-    for (moves, steps) in &ch4 {
-        for &seed in &seeds {
-            runs.push(make(System::MethaneAg, moves, *steps, seed, "ch4"));
+        for (moves, steps) in &ch4 {
+            for &seed in &seeds {
+                runs.push(make(
+                    protocol,
+                    System::MethaneAg,
+                    moves,
+                    *steps,
+                    seed,
+                    "ch4",
+                ));
+            }
         }
     }
     eprintln!(
-        "bench-paper: {} runs ({} seeds each), engine {}, {} at a time",
+        "bench-paper: {} runs ({} seeds each, protocols {}), engine {}, {} at a time",
         runs.len(),
         options.seeds,
+        protocols
+            .iter()
+            .map(|p| p.name())
+            .collect::<Vec<_>>()
+            .join(" and "),
         engine.name(),
         options.jobs
     );
-    run_all(&curvhop, engine, &runs, options.jobs)?;
+    run_all(&curvhop, engine, &options.sets, &runs, options.jobs)?;
     let run_seconds = began.elapsed().as_secs_f64();
     // The searches' own wall time, also for runs reused from an earlier invocation.
     let search_seconds: f64 = runs
@@ -1040,16 +1382,28 @@ pub fn run(args: &[String]) -> Result<()> {
 
     std::fs::create_dir_all(&options.out)
         .with_context(|| format!("creating {}", options.out.display()))?;
-    let read = |system: System, moves: &Moves, steps: u64, table: &str| -> Result<Vec<Finished>> {
+    let read = |protocol: Protocol,
+                system: System,
+                moves: &Moves,
+                steps: u64,
+                table: &str|
+     -> Result<Vec<Finished>> {
         seeds
             .iter()
-            .map(|&seed| read_run(&make(system, moves, steps, seed, table).dir.join("out")))
+            .map(|&seed| {
+                read_run(
+                    &make(protocol, system, moves, steps, seed, table)
+                        .dir
+                        .join("out"),
+                )
+            })
             .collect()
     };
 
     let mut report = String::new();
     let mut results = serde_json::Map::new();
     let mut claims: Vec<Claim> = Vec::new();
+    let mut cells: Cells = BTreeMap::new();
     let _ = writeln!(
         report,
         "# The seed paper's tables, reproduced with curvhop\n\n\
@@ -1059,6 +1413,12 @@ pub fn run(args: &[String]) -> Result<()> {
         let mut c = String::from("cargo xtask bench-paper");
         if engine != Engine::Embedded {
             let _ = write!(c, " --engine {}", engine.name());
+        }
+        if let [only] = &protocols[..] {
+            let _ = write!(c, " --protocol {}", only.name());
+        }
+        for (t, k, v) in &options.sets {
+            let _ = write!(c, " --set '{t}.{k}={v}'");
         }
         if options.quick {
             c.push_str(" --quick");
@@ -1073,104 +1433,292 @@ pub fn run(args: &[String]) -> Result<()> {
     };
     let _ = writeln!(
         report,
-        "Command: `{command}`. Engine: {}. Optimizer: L-BFGS, fmax 0.025 eV/Å. \
-         T_eff 300 K, acceptance against the lowest energy found, {} seed{} per cell \
-         (mean, and min–max in parentheses, over seeds). Unique minima are distinct \
-         minima as `curvhop search` counts them (README: \"unique minima\").\n",
+        "Command: `{command}`. Engine: {}. T_eff 300 K, acceptance against the lowest energy \
+         found, fmax 0.025 eV/Å, {} seed{} per cell (mean, and min–max in parentheses, over \
+         seeds). Unique minima are distinct intact minima as `curvhop search` counts them \
+         (README: \"unique minima\": every atom of the molecule, hydrogens included, under the \
+         automorphisms of its bond graph).\n",
         engine.describe(),
         options.seeds,
         if options.seeds == 1 { "" } else { "s" }
     );
+    let _ = writeln!(report, "Protocols, side by side in every table:\n");
+    for &p in &protocols {
+        let what = match p {
+            Protocol::Paper => {
+                "what the paper's code did: the first-order step B̃⁻¹Δd applied once \
+                 (`realize = \"linear\"`, no redraw, no shortening); a trial is dissociated \
+                 only when its molecule's bond graph (covalent radii + 0.5 Å) falls into \
+                 fragments, every other trial is relaxed (Cartesian trials too)"
+            }
+            Protocol::Curvhop => {
+                "`curvhop search` with its defaults: curvilinear steps back-transformed \
+                 iteratively, redrawn when unrealizable; a curvilinear trial with a broken \
+                 bond is rejected before relaxation (and one with a new contact as \
+                 `[search] new_contacts` says); Cartesian trials are all relaxed"
+            }
+        };
+        let _ = writeln!(
+            report,
+            "- *{}* — {what}; optimizer {}.",
+            p.name(),
+            p.optimizer_text(engine)
+        );
+    }
+    if !options.sets.is_empty() {
+        let _ = writeln!(
+            report,
+            "- Set on top of both: {}.",
+            options
+                .sets
+                .iter()
+                .map(|(t, k, v)| format!("`[{t}] {k} = {v}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let _ = writeln!(
+        report,
+        "\nVerdicts: a claim is *reproduced* when, for each pair of cells it compares (named \
+         with it), it holds in at least {} of the {} seeds (seed k of one cell against seed k \
+         of the other); *not reproduced* when it fails in that many for each pair; *mixed* \
+         otherwise; *not testable with this engine* when the engine's runs lack a cell it needs.\n",
+        seeds_needed(seeds.len()),
+        seeds.len()
+    );
+    let slash = |values: Vec<String>| values.join(" / ");
+    let protocol_names = slash(protocols.iter().map(|p| p.name().to_string()).collect());
 
     // Table I.
     if !table1.is_empty() {
+        let columns: String = protocols
+            .iter()
+            .map(|p| format!(" {} protocol |", p.name()))
+            .collect();
+        let rules: String = protocols.iter().map(|_| " ---: |").collect();
         let _ = writeln!(
             report,
             "## Table I — retinoic acid in the gas phase, {gas_steps} steps\n\n\
              Unique intact minima found besides the start (the paper's number, which is 0 \
-             for CC at dr 0.70, so the start is not counted), with the fraction of steps \
-             that dissociated (rejected before relaxation or relaxed to a dissociated \
-             minimum), revisits of the start, steps whose move was redrawn, failed steps \
-             and mean optimizer steps per relaxation (the polish to `[duplicates] \
-             polish_fmax` included).\n\n\
-             | method | dr | paper | curvhop | dissociated | start revisits | redrawn | failed | relax steps |\n\
-             | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+             for CC at dr 0.70, so the start is not counted), then per protocol ({protocol_names}): \
+             the fraction of steps that dissociated (rejected before relaxation or relaxed to a \
+             dissociated minimum), revisits of the start, failed steps, gradient evaluations \
+             per minimum found and mean optimizer steps per relaxation (the polish to \
+             `[duplicates] polish_fmax` included).\n\n\
+             | method | dr | paper |{columns} dissociated | start revisits | failed | gradients per minimum | relax steps |\n\
+             | --- | ---: | ---: |{rules} ---: | ---: | ---: | ---: | ---: |"
         );
         let mut rows = Vec::new();
         for (moves, paper) in &table1 {
-            let finished = read(System::RetinoicAcid, moves, gas_steps, "table1")?;
-            let metrics: Vec<_> = finished.iter().map(run_metrics).collect();
-            let agg = aggregate(&metrics);
+            let mut row = moves.json();
+            row["paper_unique_intact_minima"] = json!(paper);
+            let mut unique = Vec::new();
+            let (mut dissociated, mut revisits, mut failed, mut per_minimum, mut relax_steps) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            for &p in &protocols {
+                let finished = read(p, System::RetinoicAcid, moves, gas_steps, "table1")?;
+                let metrics: Vec<_> = finished.iter().map(run_metrics).collect();
+                let agg = aggregate(&metrics);
+                let per = evaluations_per_minimum(&metrics);
+                unique.push(cell_text(&agg["unique_intact_minima_besides_start"], 1));
+                dissociated.push(format!(
+                    "{:.0} %",
+                    100.0 * mean(&agg["dissociated_fraction"])
+                ));
+                revisits.push(format!("{:.1}", mean(&agg["revisits_of_start"])));
+                failed.push(format!("{:.1}", mean(&agg["failed_steps"])));
+                per_minimum.push(per_minimum_text(per));
+                relax_steps.push(format!("{:.0}", mean(&agg["mean_relax_steps"])));
+                let mut cell = agg;
+                cell["evaluations_per_minimum"] = json!(per);
+                row["protocols"][p.name()] = cell;
+                cells.insert((p.name(), "table1", moves.slug()), metrics);
+            }
             let _ = writeln!(
                 report,
-                "| {} | {:.2} | {} | {} | {:.0} % | {} | {} | {} | {:.0} |",
+                "| {} | {:.2} | {} |{} {} | {} | {} | {} | {} |",
                 moves.method(),
                 moves.step_width,
                 paper.map_or("—".into(), |p| format!("{p:.0}")),
-                cell_text(&agg["unique_intact_minima_besides_start"], 1),
-                100.0 * mean(&agg["dissociated_fraction"]),
-                cell_text(&agg["revisits_of_start"], 1),
-                cell_text(&agg["redrawn_moves"], 1),
-                cell_text(&agg["failed_steps"], 1),
-                mean(&agg["mean_relax_steps"]),
+                unique.iter().map(|u| format!(" {u} |")).collect::<String>(),
+                slash(dissociated),
+                slash(revisits),
+                slash(failed),
+                slash(per_minimum),
+                slash(relax_steps),
             );
-            let mut row = moves.json();
-            row["paper_unique_intact_minima"] = json!(paper);
-            row["curvhop"] = agg;
             rows.push(row);
         }
         report.push('\n');
+        let cell_moves: Vec<Moves> = table1.iter().map(|(m, _)| m.clone()).collect();
         let find = |method: &str, dr: f64| {
-            rows.iter().find(|r| {
-                r["method"] == method && (r["step_width"].as_f64().unwrap_or(0.0) - dr).abs() < 1e-9
-            })
+            cell_moves
+                .iter()
+                .find(|m| m.method() == method && (m.step_width - dr).abs() < 1e-9)
+                .cloned()
         };
-        let unique = |r: Option<&Value>| {
-            r.map_or(f64::NAN, |r| {
-                mean(&r["curvhop"]["unique_intact_minima_besides_start"])
-            })
+        let values = |p: Protocol, m: &Option<Moves>, metric: &str| {
+            m.as_ref()
+                .map_or_else(Vec::new, |m| seed_values(&cells, p, "table1", m, metric))
         };
-        if let Some(cc70) = find("CC", 0.70) {
-            let fraction = mean(&cc70["curvhop"]["dissociated_fraction"]);
-            let failed = mean(&cc70["curvhop"]["failed_steps"]) / gas_steps as f64;
+        const UNIQUE: &str = "unique_intact_minima_besides_start";
+        const DISSOCIATED: &str = "dissociated_fraction";
+        let pair = |p: Protocol, a: &Option<Moves>, b: &Option<Moves>, metric: &str, what: &str| {
+            let name = match (a, b) {
+                (Some(a), Some(b)) => format!("{} {what} {}", a.label(), b.label()),
+                _ => "a cell not run".to_string(),
+            };
+            Pair::new(
+                name,
+                &values(p, a, metric),
+                &values(p, b, metric),
+                |x, y| x > y,
+            )
+        };
+        let mut table1_claims: Vec<(String, ClaimTest<'_>)> = Vec::new();
+        {
+            let cc70 = find("CC", 0.70);
+            table1_claims.push((
+                "CC moves tear retinoic acid apart at dr ≥ 0.70 (Table I: no intact minimum)"
+                    .into(),
+                Box::new(move |p| {
+                    let v = values(p, &cc70, DISSOCIATED);
+                    let pairs = vec![Pair::new(
+                        "CC dr 0.70: more than half the steps dissociated".into(),
+                        &v,
+                        &v,
+                        |x, _| x > 0.5,
+                    )];
+                    let numbers = format!(
+                        "dissociated steps per seed: {}",
+                        v.iter()
+                            .map(|x| format!("{:.0} %", 100.0 * x))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    );
+                    (pairs, numbers)
+                }),
+            ));
+        }
+        let unconstrained: Vec<Moves> = cell_moves
+            .iter()
+            .filter(|m| !m.constrained)
+            .cloned()
+            .collect();
+        {
+            let large = find("constr. DIC 25 %", 2.5);
+            let unconstrained = unconstrained.clone();
+            table1_claims.push((
+                "constrained DICs at large dr find more unique intact minima than CC or unconstrained DICs".into(),
+                Box::new(move |p| {
+                    let pairs: Vec<Pair> = unconstrained
+                        .iter()
+                        .map(|m| pair(p, &large, &Some(m.clone()), UNIQUE, "finds more than"))
+                        .collect();
+                    let best = unconstrained
+                        .iter()
+                        .map(|m| {
+                            let v = values(p, &Some(m.clone()), UNIQUE);
+                            v.iter().sum::<f64>() / v.len().max(1) as f64
+                        })
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    let l = values(p, &large, UNIQUE);
+                    let numbers = format!(
+                        "constr. DIC 25 % dr 2.5: {:.1} on average; best CC or unconstrained DIC cell: {best:.1}",
+                        l.iter().sum::<f64>() / l.len().max(1) as f64
+                    );
+                    (pairs, numbers)
+                }),
+            ));
+        }
+        {
+            let mut compared = Vec::new();
+            for cc in cell_moves.iter().filter(|m| m.coords == "cartesian") {
+                for dic in unconstrained
+                    .iter()
+                    .filter(|m| m.coords == "dic" && (m.step_width - cc.step_width).abs() < 1e-9)
+                {
+                    compared.push((dic.clone(), cc.clone()));
+                }
+            }
+            table1_claims.push((
+                "unconstrained DIC moves find more unique intact minima than CC moves at every dr"
+                    .into(),
+                Box::new(move |p| {
+                    let pairs: Vec<Pair> = compared
+                        .iter()
+                        .map(|(d, c)| {
+                            pair(
+                                p,
+                                &Some(d.clone()),
+                                &Some(c.clone()),
+                                UNIQUE,
+                                "finds more than",
+                            )
+                        })
+                        .collect();
+                    (pairs, String::new())
+                }),
+            ));
+        }
+        {
+            let mut compared = Vec::new();
+            for a in &cell_moves {
+                for b in &cell_moves {
+                    let same_dr = (a.step_width - b.step_width).abs() < 1e-9;
+                    let cc_dic = a.coords == "cartesian" && b.coords == "dic" && !b.constrained;
+                    let dic_constrained = a.coords == "dic"
+                        && !a.constrained
+                        && b.constrained
+                        && (a.fraction - b.fraction).abs() < 1e-9;
+                    if same_dr && (cc_dic || dic_constrained) {
+                        compared.push((a.clone(), b.clone()));
+                    }
+                }
+            }
+            let cell_moves = cell_moves.clone();
+            table1_claims.push((
+                "dissociations fall from CC (up to 95 %) to DIC (up to 75 %) to constrained DIC (as low as 33 %)".into(),
+                Box::new(move |p| {
+                    let pairs: Vec<Pair> = compared
+                        .iter()
+                        .map(|(a, b)| pair(p, &Some(a.clone()), &Some(b.clone()), DISSOCIATED, "dissociates more often than"))
+                        .collect();
+                    let share = |keep: &dyn Fn(&Moves) -> bool, largest: bool| {
+                        let means = cell_moves.iter().filter(|m| keep(m)).map(|m| {
+                            let v = values(p, &Some(m.clone()), DISSOCIATED);
+                            100.0 * v.iter().sum::<f64>() / v.len().max(1) as f64
+                        });
+                        if largest {
+                            means.fold(f64::NEG_INFINITY, f64::max)
+                        } else {
+                            means.fold(f64::INFINITY, f64::min)
+                        }
+                    };
+                    let numbers = format!(
+                        "CC up to {:.0} %, unconstrained DIC up to {:.0} %, constrained DIC as low as {:.0} %",
+                        share(&|m: &Moves| m.coords == "cartesian", true),
+                        share(&|m: &Moves| m.coords == "dic" && !m.constrained, true),
+                        share(&|m: &Moves| m.constrained, false)
+                    );
+                    (pairs, numbers)
+                }),
+            ));
+        }
+        for (claim, test) in &table1_claims {
             claims.push(Claim {
-                claim: "CC moves tear retinoic acid apart at dr ≥ 0.70 (Table I: no intact minimum)",
-                // Steps that failed say nothing either way; with many of
-                // them the fraction that dissociated is no verdict.
-                verdict: if failed > 0.1 {
-                    "not decided"
-                } else {
-                    verdict(fraction > 0.5, fraction < 0.2)
-                },
-                numbers: format!(
-                    "CC dr 0.70: {:.0} % of the steps dissociated, {:.0} % failed, {:.1} unique \
-                     intact minima",
-                    100.0 * fraction,
-                    100.0 * failed,
-                    unique(Some(cc70))
-                ),
+                claim: claim.clone(),
+                verdicts: protocols
+                    .iter()
+                    .map(|&p| {
+                        let (pairs, numbers) = test(p);
+                        (p, verdict_of(&pairs), claim_numbers(&pairs, &numbers))
+                    })
+                    .collect(),
             });
         }
-        let large: Vec<f64> = ["constr. DIC 25 %", "constr. DIC 100 %"]
-            .iter()
-            .map(|m| unique(find(m, 2.5)))
-            .filter(|x| x.is_finite())
-            .collect();
-        let others: Vec<f64> = rows
-            .iter()
-            .filter(|r| r["constrained"] == false)
-            .map(|r| mean(&r["curvhop"]["unique_intact_minima_besides_start"]))
-            .collect();
-        if !large.is_empty() && !others.is_empty() {
-            let best_large = large.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let best_other = others.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            claims.push(Claim {
-                claim: "constrained DICs at large dr find more unique intact minima than CC or unconstrained DICs",
-                verdict: verdict(best_large > best_other, best_large < best_other),
-                numbers: format!(
-                    "best constr. DIC at dr 2.5: {best_large:.1}; best CC or unconstrained DIC cell: {best_other:.1}"
-                ),
-            });
+        if let Some(text) = beyond_the_paper(&cells, "table1", &cell_moves, UNIQUE) {
+            let _ = writeln!(report, "{text}");
         }
         results.insert("table1".into(), Value::Array(rows));
     }
@@ -1184,83 +1732,146 @@ pub fn run(args: &[String]) -> Result<()> {
              counted in one row: *dissociations* (rejected before relaxation, or relaxed to a \
              dissociated minimum), *starting geometry* (relaxed into the starting minimum), \
              *different adsorption site* (a different minimum of the whole system whose \
-             molecule, compared alone — heavy atoms under the bond graph's symmetry, any \
+             molecule, compared alone — all its atoms under the bond graph's symmetry, any \
              rigid motion — is the start's conformer: the start at another site or \
-             orientation), *new structures* (another conformer). Paper / curvhop. As in \
-             `curvhop search` by default, curvilinear trials are checked for broken bonds and \
-             new contacts before relaxation and rejected as dissociations; Cartesian trials are \
-             all relaxed and count as dissociations when the relaxed molecule's bonds differ \
-             from the start's.\n\n\
-             | method | dr | dissociations | starting geometry | different site | new structures | failed |\n\
-             | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
+             orientation), *new structures* (another conformer); then failed steps and gradient \
+             evaluations per distinct intact minimum of the whole system (sites and \
+             orientations count). Paper / {protocol_names} protocol.\n\n\
+             | method | dr | dissociations | starting geometry | different site | new structures | failed | gradients per minimum |\n\
+             | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
         );
         let mut rows = Vec::new();
         for (moves, paper) in &table2 {
-            let finished = read(System::BetaAcidAu, moves, gas_steps, "table2")?;
-            let mut per_run = Vec::new();
-            for f in &finished {
-                per_run.push(table2_counts(f)?);
-            }
-            let agg = aggregate(&per_run);
-            let mut line = format!("| {} | {:.2} |", moves.method(), moves.step_width);
-            for (k, row) in TABLE2_ROWS.iter().enumerate() {
-                let ours = cell_text(&agg[*row], 1);
-                match paper.get(k) {
-                    Some(p) => {
-                        let _ = write!(line, " {p:.0} / {ours} |");
-                    }
-                    None => {
-                        let _ = write!(line, " {ours} |");
-                    }
-                }
-            }
-            let _ = writeln!(report, "{line}");
-            let metrics: Vec<_> = finished.iter().map(run_metrics).collect();
             let mut row = moves.json();
             row["paper"] = json!({
-                    "dissociations": paper[0], "starting_geometry": paper[1],
+                "dissociations": paper[0], "starting_geometry": paper[1],
                 "different_adsorption_site": paper[2], "new_structures": paper[3],
             });
-            row["curvhop"] = agg;
-            row["runs"] = aggregate(&metrics);
+            let mut columns: Vec<Vec<String>> = vec![Vec::new(); TABLE2_ROWS.len() + 1];
+            for (k, column) in columns.iter_mut().enumerate().take(TABLE2_ROWS.len()) {
+                if let Some(p) = paper.get(k) {
+                    column.push(format!("{p:.0}"));
+                }
+            }
+            for &p in &protocols {
+                let finished = read(p, System::BetaAcidAu, moves, gas_steps, "table2")?;
+                let mut per_run = Vec::new();
+                for f in &finished {
+                    let mut counts = table2_counts(f)?;
+                    counts.extend(run_metrics(f));
+                    per_run.push(counts);
+                }
+                let agg = aggregate(&per_run);
+                for (k, name) in TABLE2_ROWS.iter().enumerate() {
+                    columns[k].push(cell_text(&agg[*name], 1));
+                }
+                let per = evaluations_per_minimum(&per_run);
+                columns[TABLE2_ROWS.len()].push(per_minimum_text(per));
+                let mut cell = agg;
+                cell["evaluations_per_minimum"] = json!(per);
+                row["protocols"][p.name()] = cell;
+                cells.insert((p.name(), "table2", moves.slug()), per_run);
+            }
+            let _ = writeln!(
+                report,
+                "| {} | {:.2} |{}",
+                moves.method(),
+                moves.step_width,
+                columns
+                    .into_iter()
+                    .map(|c| format!(" {} |", c.join(" / ")))
+                    .collect::<String>()
+            );
             rows.push(row);
         }
         report.push('\n');
-        let by = |cc: bool, key: &str| -> Vec<f64> {
-            rows.iter()
-                .filter(|r| (r["coords"] == "cartesian") == cc)
-                .map(|r| mean(&r["curvhop"][key]))
-                .collect()
-        };
-        let avg = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let (cc_d, cdic_d) = (
-            avg(&by(true, "dissociations")),
-            avg(&by(false, "dissociations")),
-        );
-        let (cc_new, cdic_new) = (
-            by(true, "new_structures")
+        let cell_moves: Vec<Moves> = table2.iter().map(|(m, _)| m.clone()).collect();
+        let cc: Vec<Moves> = cell_moves
+            .iter()
+            .filter(|m| m.coords == "cartesian")
+            .cloned()
+            .collect();
+        let cdic: Vec<Moves> = cell_moves
+            .iter()
+            .filter(|m| m.coords != "cartesian")
+            .cloned()
+            .collect();
+        let values =
+            |p: Protocol, m: &Moves, metric: &str| seed_values(&cells, p, "table2", m, metric);
+        let every =
+            |p: Protocol, metric: &str, what: &str, test: &dyn Fn(f64, f64) -> bool| -> Vec<Pair> {
+                let mut pairs = Vec::new();
+                for a in &cdic {
+                    for b in &cc {
+                        pairs.push(Pair::new(
+                            format!("{} {what} {}", a.label(), b.label()),
+                            &values(p, a, metric),
+                            &values(p, b, metric),
+                            test,
+                        ));
+                    }
+                }
+                pairs
+            };
+        let means = |p: Protocol, cellset: &[Moves], metric: &str| -> String {
+            cellset
                 .iter()
-                .copied()
-                .fold(0.0_f64, f64::max),
-            avg(&by(false, "new_structures")),
-        );
-        claims.push(Claim {
-            claim: "constrained CDIC moves cut the dissociations of β-acid on Au(111) (Tables II, III)",
-            verdict: verdict(cdic_d < cc_d, cdic_d > cc_d),
-            numbers: format!(
-                "dissociated steps per 100: CC {cc_d:.1}, constr. CDIC {cdic_d:.1} (means over cells and seeds)"
+                .map(|m| {
+                    let v = values(p, m, metric);
+                    format!(
+                        "{} {:.1}",
+                        m.label(),
+                        v.iter().sum::<f64>() / v.len().max(1) as f64
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let table2_claims: [(&str, &str, &str, &SeedTest); 3] = [
+            (
+                "constrained CDIC moves cut the dissociations of β-acid on Au(111) (Tables II, III)",
+                "dissociations",
+                "dissociates less often than",
+                &|x, y| x < y,
             ),
-        });
-        claims.push(Claim {
-            claim: "constrained CDIC moves find new structures of β-acid on Au(111) where CC finds none",
-            verdict: verdict(
-                cdic_new > 0.0 && cc_new == 0.0,
-                cc_new > cdic_new,
+            (
+                "constrained CDIC moves find new structures of β-acid on Au(111) where CC finds none",
+                "new_structures",
+                "finds new structures where none are found by",
+                &|x, y| x > 0.0 && y == 0.0,
             ),
-            numbers: format!(
-                "new structures: CC at most {cc_new:.1} per run, constr. CDIC {cdic_new:.1} on average"
+            (
+                "β-acid's lateral sampling: CC at most 3 steps to a different site, constrained CDIC 19–48",
+                "different_adsorption_site",
+                "reaches a different site more often than",
+                &|x, y| x > y,
             ),
-        });
+        ];
+        for (claim, metric, what, test) in table2_claims {
+            claims.push(Claim {
+                claim: claim.into(),
+                verdicts: protocols
+                    .iter()
+                    .map(|&p| {
+                        let pairs = every(p, metric, what, test);
+                        let numbers = format!(
+                            "{metric} per run: {}; {}",
+                            means(p, &cc, metric),
+                            means(p, &cdic, metric)
+                        );
+                        (p, verdict_of(&pairs), claim_numbers(&pairs, &numbers))
+                    })
+                    .collect(),
+            });
+        }
+        if let Some(text) = beyond_the_paper(
+            &cells,
+            "table2",
+            &cell_moves,
+            "unique_intact_minima_besides_start",
+        ) {
+            let _ = writeln!(report, "{text}");
+        }
         results.insert("table2".into(), Value::Array(rows));
     }
 
@@ -1271,116 +1882,302 @@ pub fn run(args: &[String]) -> Result<()> {
             .filter(|&i| reference.tags[i] == 0)
             .collect();
         let sites = SurfaceSites::detect(&reference, &molecule)?;
-        let mut all: Vec<(Moves, Vec<Finished>)> = Vec::new();
-        for (moves, steps) in &ch4 {
-            all.push((
-                moves.clone(),
-                read(System::MethaneAg, moves, *steps, "ch4")?,
-            ));
-        }
+        let kinds = [
+            SiteKind::Top,
+            SiteKind::Bridge,
+            SiteKind::Fcc,
+            SiteKind::Hcp,
+        ];
         let _ = writeln!(
             report,
             "## CH4 on Ag(111)\n\n\
              The (2×2) four-layer slab, bottom two layers fixed, CH4 on a top site with one H \
              up, relaxed.\n\n\
-             | method | dr | steps | unique intact minima | top / bridge / fcc / hcp (intact relaxations) | mean relax steps | failed |\n\
-             | --- | ---: | ---: | ---: | --- | ---: | ---: |"
+             | method | dr | steps | protocol | unique intact minima | top / bridge / fcc / hcp (intact relaxations) | mean relax steps | failed | gradients per minimum |\n\
+             | --- | ---: | ---: | --- | ---: | --- | ---: | ---: | ---: |"
         );
         let mut rows = Vec::new();
-        let mut curves = Vec::new();
-        let mut panels = Vec::new();
-        let mut bars = Vec::new();
-        for ((moves, finished), (_, steps)) in all.iter().zip(&ch4) {
-            let metrics: Vec<_> = finished.iter().map(run_metrics).collect();
-            let agg = aggregate(&metrics);
-            let mut site_counts: BTreeMap<SiteKind, f64> = BTreeMap::new();
-            let mut points = Vec::new();
-            for f in finished {
-                for (p, kind) in ch4_sites(f, &sites) {
-                    *site_counts.entry(kind).or_default() += 1.0;
-                    points.push(p);
-                }
+        let mut figures_done = false;
+        let mut combined_json = serde_json::Map::new();
+        // After the table, so that its rows stay one table.
+        let mut combined_text = String::new();
+        for &p in &protocols {
+            let mut all: Vec<(Moves, Vec<Finished>)> = Vec::new();
+            for (moves, steps) in &ch4 {
+                all.push((
+                    moves.clone(),
+                    read(p, System::MethaneAg, moves, *steps, "ch4")?,
+                ));
             }
-            let per = options.seeds as f64;
-            let kinds = [
-                SiteKind::Top,
-                SiteKind::Bridge,
-                SiteKind::Fcc,
-                SiteKind::Hcp,
-            ];
-            let site_text: Vec<String> = kinds
+            let mut curves = Vec::new();
+            let mut panels = Vec::new();
+            let mut bars = Vec::new();
+            for ((moves, finished), (_, steps)) in all.iter().zip(&ch4) {
+                let mut per_run = Vec::new();
+                let mut site_counts: BTreeMap<SiteKind, f64> = BTreeMap::new();
+                let mut points = Vec::new();
+                for f in finished {
+                    let mut metrics = run_metrics(f);
+                    let mut seen: BTreeMap<SiteKind, f64> = BTreeMap::new();
+                    for (point, kind) in ch4_sites(f, &sites) {
+                        *seen.entry(kind).or_default() += 1.0;
+                        points.push(point);
+                    }
+                    for (kind, n) in &seen {
+                        *site_counts.entry(*kind).or_default() += n;
+                    }
+                    metrics.insert("site_kinds", seen.len() as f64);
+                    metrics.insert(
+                        "unique_intact_minima",
+                        f.summary["unique_intact_minima"]
+                            .as_f64()
+                            .unwrap_or(f64::NAN),
+                    );
+                    let curve = unique_curve(f);
+                    let at = |step: f64| {
+                        curve
+                            .iter()
+                            .take_while(|(s, _)| *s <= step)
+                            .last()
+                            .map_or(0.0, |c| c.1)
+                    };
+                    metrics.insert("unique_at_step_100", at(100.0));
+                    metrics.insert("unique_at_step_150", at(150.0));
+                    metrics.insert("unique_at_end", at(f64::INFINITY));
+                    per_run.push(metrics);
+                }
+                let agg = aggregate(&per_run);
+                let per = options.seeds as f64;
+                let site_text: Vec<String> = kinds
+                    .iter()
+                    .map(|k| format!("{:.0}", site_counts.get(k).copied().unwrap_or(0.0) / per))
+                    .collect();
+                let per_minimum = evaluations_per_minimum(&per_run);
+                let _ = writeln!(
+                    report,
+                    "| {} | {:.2} | {steps} | {} | {} | {} | {:.0} | {} | {} |",
+                    moves.method(),
+                    moves.step_width,
+                    p.name(),
+                    cell_text(&agg["unique_intact_minima"], 1),
+                    site_text.join(" / "),
+                    mean(&agg["mean_relax_steps"]),
+                    cell_text(&agg["failed_steps"], 1),
+                    per_minimum_text(per_minimum),
+                );
+                let mut products = [0.0; 4];
+                for f in finished {
+                    let counts = ch4_products(f);
+                    for k in 0..4 {
+                        products[k] += counts[k] / per;
+                    }
+                }
+                bars.push((moves.method(), products));
+                if let Some(first) = finished.first() {
+                    curves.push((format!("{} (seed 1)", moves.label()), unique_curve(first)));
+                }
+                panels.push((moves.method(), points));
+                rows.push(json!({
+                    "protocol": p.name(),
+                    "method": moves.method(),
+                    "step_width": moves.step_width,
+                    "steps": steps,
+                    "sites_per_run": kinds.iter().map(|k| (k.name(), site_counts.get(k).copied().unwrap_or(0.0) / per)).collect::<BTreeMap<_, _>>(),
+                    "products_per_run": {"intact": products[0], "CH3 + H": products[1], "other": products[2], "rejected_before_relax": products[3]},
+                    "evaluations_per_minimum": per_minimum,
+                    "curvhop": agg,
+                }));
+                cells.insert((p.name(), "ch4", moves.slug()), per_run);
+            }
+            // The figures show curvhop's protocol (or the one protocol run).
+            if !figures_done && (p == Protocol::Curvhop || protocols.len() == 1) {
+                figures_done = true;
+                std::fs::write(
+                    options.out.join("ch4_unique_minima.svg"),
+                    curves_plot(
+                        &format!(
+                            "CH4/Ag(111), {} protocol: unique intact minima against step",
+                            p.name()
+                        ),
+                        &curves,
+                    ),
+                )?;
+                std::fs::write(
+                    options.out.join("ch4_sites.svg"),
+                    site_histograms(&sites, &panels),
+                )?;
+                std::fs::write(options.out.join("ch4_products.svg"), stacked_plot(&bars))?;
+            }
+            // Combined as in the paper: CC and the constrained CDIC runs, seed by seed.
+            let like_paper: Vec<&(Moves, Vec<Finished>)> = all
                 .iter()
-                .map(|k| format!("{:.0}", site_counts.get(k).copied().unwrap_or(0.0) / per))
+                .filter(|(m, _)| m.coords == "cartesian" || m.constrained)
                 .collect();
-            let unique: Vec<f64> = finished
-                .iter()
-                .map(|f| {
-                    f.summary["unique_intact_minima"]
-                        .as_f64()
-                        .unwrap_or(f64::NAN)
-                })
-                .collect();
+            let mut combined_counts = Vec::new();
+            let mut cc_counts = Vec::new();
+            let mut cc_found = Vec::new();
+            for s in 0..seeds.len() {
+                let runs: Vec<&Finished> =
+                    like_paper.iter().filter_map(|(_, f)| f.get(s)).collect();
+                let Some(start) = runs.first().and_then(|r| r.checkpoint.minima.first()) else {
+                    continue;
+                };
+                let comparer = Comparer::new(
+                    &start.structure,
+                    &molecule,
+                    runs[0].checkpoint.duplicates.clone(),
+                )?;
+                let (total, cc_minima, found) = combined(&runs, 0, comparer)?;
+                combined_counts.push(total as f64);
+                cc_counts.push(cc_minima as f64);
+                cc_found.push((cc_minima, found));
+            }
+            let names: Vec<String> = like_paper.iter().map(|(m, _)| m.label()).collect();
             let _ = writeln!(
-                report,
-                "| {} | {:.2} | {steps} | {} | {} | {:.0} | {} |",
-                moves.method(),
-                moves.step_width,
-                cell_text(&stats(&unique), 1),
-                site_text.join(" / "),
-                mean(&agg["mean_relax_steps"]),
-                cell_text(&agg["failed_steps"], 1),
+                combined_text,
+                "{} protocol, combined over {} (seed by seed, as the paper combines): {} unique \
+                 intact minima (paper: 20); CC's {} (paper: 8 of the 20). CC minima also found by a \
+                 constrained CDIC run of the same seed: {} (paper: every one).\n",
+                p.name(),
+                names.join(", "),
+                cell_text(&stats(&combined_counts), 1),
+                cell_text(&stats(&cc_counts), 1),
+                cc_found
+                    .iter()
+                    .map(|(n, f)| format!("{f} of {n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             );
-            let mut products = [0.0; 4];
-            for f in finished {
-                let p = ch4_products(f);
-                for k in 0..4 {
-                    products[k] += p[k] / per;
+            combined_json.insert(
+                p.name().into(),
+                json!({"cells": names, "combined_unique_intact_minima": stats(&combined_counts),
+                       "cc_unique_intact_minima": stats(&cc_counts), "cc_minima_found_by_constrained_cdic": cc_found}),
+            );
+            // Claims.
+            let cc = all
+                .iter()
+                .find(|(m, _)| m.coords == "cartesian")
+                .map(|(m, _)| m.clone());
+            let constrained: Vec<Moves> = all
+                .iter()
+                .filter(|(m, _)| m.constrained)
+                .map(|(m, _)| m.clone())
+                .collect();
+            let cdic: Vec<Moves> = all
+                .iter()
+                .filter(|(m, _)| m.coords == "cdic")
+                .map(|(m, _)| m.clone())
+                .collect();
+            let values = |m: &Option<Moves>, metric: &str| {
+                m.as_ref()
+                    .map_or_else(Vec::new, |m| seed_values(&cells, p, "ch4", m, metric))
+            };
+            let cc_label = cc.as_ref().map_or_else(|| "CC".to_string(), Moves::label);
+            let mut found_all = Vec::new();
+            let mut all_of = Vec::new();
+            for (n, f) in &cc_found {
+                found_all.push(*f as f64);
+                all_of.push(*n as f64);
+            }
+            let ch4_claims: Vec<(String, Vec<Pair>, String)> = vec![
+                (
+                    "CDIC moves visit all four adsorption sites of CH4 on Ag(111) while CC moves do not".into(),
+                    cdic.iter()
+                        .map(|m| {
+                            Pair::new(
+                                format!("{} visits all four sites and {cc_label} not", m.label()),
+                                &values(&Some(m.clone()), "site_kinds"),
+                                &values(&cc, "site_kinds"),
+                                |x, y| x == 4.0 && y < 4.0,
+                            )
+                        })
+                        .collect(),
+                    format!(
+                        "site kinds visited per run: {cc_label} {}; {}",
+                        cell_text(&stats(&values(&cc, "site_kinds")), 1),
+                        cdic.iter()
+                            .map(|m| format!("{} {}", m.label(), cell_text(&stats(&values(&Some(m.clone()), "site_kinds")), 1)))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ),
+                (
+                    "constrained CDIC relaxations of CH4 on Ag(111) are shorter than CC ones (paper: 267–309 against 528 BFGS steps)".into(),
+                    constrained
+                        .iter()
+                        .map(|m| {
+                            Pair::new(
+                                format!("{} relaxes in fewer steps than {cc_label}", m.label()),
+                                &values(&Some(m.clone()), "mean_relax_steps"),
+                                &values(&cc, "mean_relax_steps"),
+                                |x, y| x < y,
+                            )
+                        })
+                        .collect(),
+                    String::new(),
+                ),
+                (
+                    "every CH4/Ag(111) minimum that CC moves find is found again by a constrained CDIC run".into(),
+                    vec![Pair::new(
+                        format!("every minimum of {cc_label} found again by a constrained CDIC run of its seed"),
+                        &found_all,
+                        &all_of,
+                        |x, y| x == y,
+                    )],
+                    String::new(),
+                ),
+                (
+                    "CC finds fewer than half of the combined CH4/Ag(111) minima (paper: 8 of 20)".into(),
+                    vec![Pair::new(
+                        format!("{cc_label} finds fewer than half of the combined count"),
+                        &cc_counts,
+                        &combined_counts,
+                        |x, y| x < 0.5 * y,
+                    )],
+                    String::new(),
+                ),
+                (
+                    "constrained CDIC reaches twice CC's count of CH4/Ag(111) minima by about step 100".into(),
+                    constrained
+                        .iter()
+                        .map(|m| {
+                            Pair::new(
+                                format!("{} at step 100 has at least twice {cc_label}'s count", m.label()),
+                                &values(&Some(m.clone()), "unique_at_step_100"),
+                                &values(&cc, "unique_at_step_100"),
+                                |x, y| x >= 2.0 * y,
+                            )
+                        })
+                        .collect(),
+                    String::new(),
+                ),
+                (
+                    "CC finds no new CH4/Ag(111) minimum after about step 150".into(),
+                    vec![Pair::new(
+                        format!("{cc_label} finds nothing new after step 150"),
+                        &values(&cc, "unique_at_end"),
+                        &values(&cc, "unique_at_step_150"),
+                        |x, y| x == y,
+                    )],
+                    format!(
+                        "{cc_label}: {} unique at step 150, {} at the end",
+                        cell_text(&stats(&values(&cc, "unique_at_step_150")), 1),
+                        cell_text(&stats(&values(&cc, "unique_at_end")), 1)
+                    ),
+                ),
+            ];
+            for (claim, pairs, numbers) in ch4_claims {
+                let verdict = (p, verdict_of(&pairs), claim_numbers(&pairs, &numbers));
+                match claims.iter_mut().find(|c| c.claim == claim) {
+                    Some(c) => c.verdicts.push(verdict),
+                    None => claims.push(Claim {
+                        claim,
+                        verdicts: vec![verdict],
+                    }),
                 }
             }
-            bars.push((moves.method(), products));
-            if let Some(first) = finished.first() {
-                curves.push((format!("{} (seed 1)", moves.label()), unique_curve(first)));
-            }
-            panels.push((moves.method(), points));
-            rows.push(json!({
-                "method": moves.method(),
-                "step_width": moves.step_width,
-                "steps": steps,
-                "unique_intact_minima": stats(&unique),
-                "sites_per_run": kinds.iter().map(|k| (k.name(), site_counts.get(k).copied().unwrap_or(0.0) / per)).collect::<BTreeMap<_, _>>(),
-                "products_per_run": {"intact": products[0], "CH3 + H": products[1], "other": products[2], "rejected_before_relax": products[3]},
-                "curvhop": agg,
-            }));
         }
-        report.push('\n');
-        // Combined over methods, seed by seed.
-        let mut combined_counts = Vec::new();
-        let mut cc_found = Vec::new();
-        for s in 0..seeds.len() {
-            let runs: Vec<&Finished> = all.iter().filter_map(|(_, f)| f.get(s)).collect();
-            let Some(start) = runs.first().and_then(|r| r.checkpoint.minima.first()) else {
-                continue;
-            };
-            let comparer = Comparer::new(
-                &start.structure,
-                &molecule,
-                runs[0].checkpoint.duplicates.clone(),
-            )?;
-            let (total, cc_minima, found) = combined(&runs, 0, comparer)?;
-            combined_counts.push(total as f64);
-            cc_found.push((cc_minima, found));
-        }
-        let _ = writeln!(
-            report,
-            "Combined over the four methods (seed by seed): {} unique intact minima (paper: 20). \
-             CC minima also found by a CDIC run: {} (paper: every one of CC's 8).\n",
-            cell_text(&stats(&combined_counts), 1),
-            cc_found
-                .iter()
-                .map(|(n, f)| format!("{f} of {n}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
+        let _ = writeln!(report, "\n{combined_text}");
         let _ = writeln!(
             report,
             "![unique minima](ch4_unique_minima.svg)\n\n\
@@ -1388,90 +2185,32 @@ pub fn run(args: &[String]) -> Result<()> {
              cell (all seeds; circles: top dark blue, bridge light blue, fcc light red, hcp \
              dark red):\n\n![sites](ch4_sites.svg)\n\n![products](ch4_products.svg)\n"
         );
-        std::fs::write(
-            options.out.join("ch4_unique_minima.svg"),
-            curves_plot("CH4/Ag(111): unique intact minima against step", &curves),
-        )?;
-        std::fs::write(
-            options.out.join("ch4_sites.svg"),
-            site_histograms(&sites, &panels),
-        )?;
-        std::fs::write(options.out.join("ch4_products.svg"), stacked_plot(&bars))?;
-        // Claims.
-        let site_kinds = |row: &Value| {
-            row["sites_per_run"].as_object().map_or(0, |m| {
-                m.values()
-                    .filter(|v| v.as_f64().unwrap_or(0.0) > 0.0)
-                    .count()
-            })
-        };
-        if let Some(cc) = rows.first() {
-            let cdic_all = rows[1..].iter().any(|r| site_kinds(r) == 4);
-            claims.push(Claim {
-                claim: "CDIC moves visit all four adsorption sites of CH4 on Ag(111) while CC moves do not",
-                verdict: verdict(
-                    cdic_all && site_kinds(cc) < 4,
-                    !cdic_all && site_kinds(cc) == 4,
-                ),
-                numbers: rows
-                    .iter()
-                    .map(|r| format!("{}: {} of 4 sites", r["method"].as_str().unwrap_or(""), site_kinds(r)))
-                    .collect::<Vec<_>>()
-                    .join("; "),
-            });
-            let cc_steps = mean(&cc["curvhop"]["mean_relax_steps"]);
-            let constrained: Vec<f64> = rows[1..]
-                .iter()
-                .filter(|r| {
-                    r["method"]
-                        .as_str()
-                        .is_some_and(|m| m.starts_with("constr."))
-                })
-                .map(|r| mean(&r["curvhop"]["mean_relax_steps"]))
-                .collect();
-            if !constrained.is_empty() {
-                let worst = constrained
-                    .iter()
-                    .copied()
-                    .fold(f64::NEG_INFINITY, f64::max);
-                let best = constrained.iter().copied().fold(f64::INFINITY, f64::min);
-                claims.push(Claim {
-                    claim: "constrained CDIC relaxations of CH4 on Ag(111) are shorter than CC ones (paper: 267–309 against 528 BFGS steps)",
-                    verdict: verdict(worst < cc_steps, best > cc_steps),
-                    numbers: format!(
-                        "mean optimizer steps per relaxation (L-BFGS, the polish to \
-                         [duplicates] polish_fmax included): CC {cc_steps:.0}, constr. CDIC \
-                         {best:.0}–{worst:.0}"
-                    ),
-                });
-            }
-        }
-        let (cc_total, cc_found_total) = cc_found
-            .iter()
-            .fold((0, 0), |(n, f), (cn, cf)| (n + cn, f + cf));
-        if !cc_found.is_empty() {
-            claims.push(Claim {
-                claim: "every CH4/Ag(111) minimum that CC moves find is also found by a CDIC run",
-                verdict: verdict(cc_found_total == cc_total, cc_found_total * 2 < cc_total),
-                numbers: format!(
-                    "{cc_found_total} of the {cc_total} CC minima (all seeds) also found by a CDIC \
-                     run of the same seed; combined over the four methods {:.1} unique intact \
-                     minima per seed (paper: 20)",
-                    mean(&stats(&combined_counts))
-                ),
-            });
+        let cell_moves: Vec<Moves> = ch4.iter().map(|(m, _)| m.clone()).collect();
+        if let Some(text) = beyond_the_paper(
+            &cells,
+            "ch4",
+            &cell_moves,
+            "unique_intact_minima_besides_start",
+        ) {
+            let _ = writeln!(report, "{text}");
         }
         results.insert(
             "ch4".into(),
-            json!({"runs": rows, "combined_unique_intact_minima": stats(&combined_counts),
-                   "cc_minima_found_by_cdic": cc_found}),
+            json!({"runs": rows, "combined": Value::Object(combined_json)}),
         );
     }
 
     if !claims.is_empty() {
         let _ = writeln!(report, "## The paper's claims\n");
         for c in &claims {
-            let _ = writeln!(report, "- **{}** — {}: {}.", c.verdict, c.claim, c.numbers);
+            let _ = writeln!(report, "- {}", c.claim);
+            for (p, verdict, numbers) in &c.verdicts {
+                let _ = writeln!(
+                    report,
+                    "  - {} protocol: **{verdict}** — {numbers}.",
+                    p.name()
+                );
+            }
         }
         report.push('\n');
     }
@@ -1498,11 +2237,38 @@ pub fn run(args: &[String]) -> Result<()> {
         Value::Array(
             claims
                 .iter()
-                .map(|c| json!({"claim": c.claim, "verdict": c.verdict, "numbers": c.numbers}))
+                .map(|c| {
+                    json!({
+                        "claim": c.claim,
+                        "verdicts": c.verdicts.iter().map(|(p, v, n)| json!({"protocol": p.name(), "verdict": v, "numbers": n})).collect::<Vec<_>>(),
+                    })
+                })
                 .collect(),
         ),
     );
     results.insert("engine".into(), json!(engine.name()));
+    results.insert(
+        "protocols".into(),
+        json!(protocols.iter().map(|p| p.name()).collect::<Vec<_>>()),
+    );
+    results.insert(
+        "sets".into(),
+        json!(
+            options
+                .sets
+                .iter()
+                .map(|(t, k, v)| format!("{t}.{k}={v}"))
+                .collect::<Vec<_>>()
+        ),
+    );
+    results.insert(
+        "verdict_rule".into(),
+        json!(format!(
+            "each pair holds in at least {} of {} seeds",
+            seeds_needed(seeds.len()),
+            seeds.len()
+        )),
+    );
     results.insert("seeds".into(), json!(options.seeds));
     results.insert("quick".into(), json!(options.quick));
     results.insert("command".into(), json!(command));
@@ -1529,4 +2295,20 @@ pub fn run(args: &[String]) -> Result<()> {
         options.out.join(&json_name).display()
     );
     Ok(())
+}
+
+/// A claim's pairs with their seed counts, then its numbers; for a claim
+/// without pairs (or a pair without seeds), that its cells were not run.
+fn claim_numbers(pairs: &[Pair], numbers: &str) -> String {
+    if pairs.is_empty() || pairs.iter().any(|p| p.holds.is_empty()) {
+        return "the cells it compares are not among this engine's runs".into();
+    }
+    let mut text = pairs.iter().map(Pair::text).collect::<Vec<_>>().join("; ");
+    if !numbers.is_empty() {
+        if !text.is_empty() {
+            text.push_str(". ");
+        }
+        text.push_str(numbers);
+    }
+    text
 }
