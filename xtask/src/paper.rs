@@ -554,7 +554,9 @@ fn run_one(
             .with_context(|| format!("writing {}", config_path.display()))?;
     }
     let mut command = Command::new(curvhop);
+    // Clients that curvhop launches work under the run's own directory.
     command
+        .current_dir(&run.dir)
         .arg("search")
         .arg(&config_path)
         .arg("--out")
@@ -661,13 +663,16 @@ fn table1_cells(quick: bool) -> Vec<(Moves, Option<f64>)> {
     cells
 }
 
-/// The GFN2 subset of Table I: the paper's reference CC row and its best
-/// constrained DIC cells.
+/// The GFN2 subset of Table I: both CC rows, unconstrained DIC 25 % at
+/// 0.70 and the constrained DIC cells where the paper finds the most.
 fn table1_gfn2_cells() -> Vec<(Moves, Option<f64>)> {
     vec![
         (Moves::cc(0.55), Some(1.0)),
-        (Moves::curvilinear("dic", 25.0, true, 1.5), Some(5.0)),
+        (Moves::cc(0.70), Some(0.0)),
+        (Moves::curvilinear("dic", 25.0, false, 0.70), Some(2.0)),
+        (Moves::curvilinear("dic", 10.0, true, 1.5), Some(8.0)),
         (Moves::curvilinear("dic", 25.0, true, 2.5), Some(9.0)),
+        (Moves::curvilinear("dic", 100.0, true, 2.5), Some(9.0)),
     ]
 }
 

@@ -5,9 +5,10 @@
 //! end in the minimum the trial was displaced from. The distinct minima are
 //! also counted independently: every intact minimum of `minima.extxyz`
 //! relaxed on by small L-BFGS steps to fmax 1e-5 eV/Å, then grouped with
-//! curvhop's minima identity. A search polishes its minima to 1e-3 eV/Å
-//! only, where the valence model's soft torsions still leave them some
-//! 0.1 Å short of the minimum, so one minimum can count more than once.
+//! curvhop's minima identity. A search polishes its minima to `polish_fmax`
+//! only (3e-4 eV/Å by default; at 1e-3 the valence model's soft torsions
+//! left them some 0.1 Å short of the minimum, so one minimum could count
+//! more than once).
 
 use std::path::Path;
 use std::process::Command;

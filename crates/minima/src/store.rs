@@ -3,7 +3,7 @@
 //! # What makes two relaxed structures one minimum
 //!
 //! Every relaxed structure is first *polished*: the search relaxes it on to
-//! `polish_fmax` (default 1e-3 eV/Å) before it is compared or stored, so two
+//! `polish_fmax` (default 3e-4 eV/Å) before it is compared or stored, so two
 //! relaxations into one basin that stopped at the search's `fmax` (0.025 eV/Å,
 //! the seed paper's) on different sides of a flat minimum end up next to each
 //! other ([`relax_polished`], called by the search for every relaxation; the
@@ -90,7 +90,7 @@ pub const DEFAULT_POSITION_TOLERANCE: f64 = 0.1;
 /// Default `rmsd_tolerance` of conformer identity (Å).
 pub const DEFAULT_RMSD_TOLERANCE: f64 = 0.125;
 /// Default `polish_fmax` (eV/Å, or ε/σ).
-pub const DEFAULT_POLISH_FMAX: f64 = 1e-3;
+pub const DEFAULT_POLISH_FMAX: f64 = 3e-4;
 /// Default `symmetry_tolerance` (Å, or σ).
 pub const DEFAULT_SYMMETRY_TOLERANCE: f64 = 0.3;
 
@@ -1731,7 +1731,7 @@ pub(crate) mod tests {
                 let second = store.record(&two.structure, two.energy, &c2, 2, 0)?;
                 Ok((first, second, (one.energy - two.energy).abs()))
             };
-        // Polished (the default 1e-3 eV/Å): one minimum, visited twice.
+        // Polished (the default 3e-4 eV/Å): one minimum, visited twice.
         let (first, second, gap) = record_both(DEFAULT_POLISH_FMAX)?;
         assert_eq!(first, Visit { id: 0, new: true });
         assert_eq!(

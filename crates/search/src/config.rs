@@ -23,7 +23,7 @@
 //! step_width = 1.25
 //!
 //! [duplicates]                     # minima::store::DuplicateOptions
-//! polish_fmax = 0.001              # eV/Å: relax on to this before comparing
+//! polish_fmax = 0.0003             # eV/Å: relax on to this before comparing
 //! rmsd_tolerance = 0.125           # Å, all molecule atoms, molecules
 //! energy_tolerance = 0.001         # eV
 //! ```
@@ -626,7 +626,7 @@ mod tests {
         assert_eq!(config.relax.fmax, 0.025);
         assert_eq!(config.moves.coords, crate::moves::MoveCoordinates::Dic);
         assert_eq!(config.duplicates, DuplicateOptions::default());
-        assert_eq!(config.duplicates.polish_fmax, 1e-3);
+        assert_eq!(config.duplicates.polish_fmax, 3e-4);
         assert_eq!(
             config.structure_path(Path::new("dir/run.toml")),
             PathBuf::from("dir/lj13.xyz")
