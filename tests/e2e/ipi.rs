@@ -397,10 +397,17 @@ fn ipi_s_own_python_driver_is_a_client_too() {
 /// An i-PI client in plain Python (no ASE): energy −1 Ha and zero forces.
 /// Mode `hang`: its first launch in a directory hangs at its sixth
 /// `GETFORCE`; later launches there (a marker file says so) answer every
-/// time. Mode `warn`: it prints CP2K's warning before its sixth answer.
+/// time. Mode `garbage`: the first launch answers its sixth `GETFORCE`
+/// with bytes that are no header and then sleeps without exiting. Mode
+/// `warn`: it prints CP2K's warning before its sixth answer. Mode `die`:
+/// the sixth geometry that any client in the directory of this script
+/// gets (`evaluations.txt` there lists them) is doomed (`doomed.txt`):
+/// every client that gets it appends its pid to `died.txt` there and
+/// raises, as an engine whose SCC does not converge does.
 const TEST_CLIENT: &str = r#"
-import os, socket, struct, sys, time
+import hashlib, os, socket, struct, sys, time
 address, mode = sys.argv[1], sys.argv[2]
+shared = os.path.dirname(os.path.abspath(__file__))
 if address.startswith("/"):
     s = socket.socket(socket.AF_UNIX)
     s.connect(address)
@@ -415,8 +422,10 @@ def receive(n):
             sys.exit(0)
         data += chunk
     return data
-hang = mode == "hang" and not os.path.exists("hung-once")
-open("hung-once", "w").close()
+first = not os.path.exists("launched-before")
+open("launched-before", "w").close()
+hang = mode == "hang" and first
+garbage = mode == "garbage" and first
 have, n, answered = False, 0, 0
 while True:
     header = receive(12).strip()
@@ -425,11 +434,28 @@ while True:
     elif header == b"POSDATA":
         receive(8 * 18)
         n = struct.unpack("<i", receive(4))[0]
-        receive(8 * 3 * n)
+        positions = receive(8 * 3 * n)
         have = True
+        if mode == "die":
+            key = hashlib.sha1(positions).hexdigest()
+            with open(os.path.join(shared, "evaluations.txt"), "a") as f:
+                f.write(key + "\n")
+            with open(os.path.join(shared, "evaluations.txt")) as f:
+                count = len(f.readlines())
+            doomed = os.path.join(shared, "doomed.txt")
+            if count == 6 and not os.path.exists(doomed):
+                with open(doomed, "w") as f:
+                    f.write(key)
+            if os.path.exists(doomed) and open(doomed).read() == key:
+                with open(os.path.join(shared, "died.txt"), "a") as f:
+                    f.write(f"{os.getpid()}\n")
+                raise RuntimeError("SCC did not converge in 100 iterations")
     elif header == b"GETFORCE":
         answered += 1
         if hang and answered == 6:
+            time.sleep(3600)
+        if garbage and answered == 6:
+            s.sendall(bytes(range(200, 212)))
             time.sleep(3600)
         if mode == "warn" and answered == 6:
             print(" *** WARNING in qs_scf.F:601 :: SCF run NOT converged ***", flush=True)
@@ -440,18 +466,18 @@ while True:
         break
 "#;
 
-/// A 12-step CH4 search over one launched [`TEST_CLIENT`] in `mode`
-/// (`target`: its address argument), with `potential` added to the
-/// `[potential]` table, in a fresh scratch directory: the summary and the
-/// lines of `steps.jsonl`.
-fn one_client_search(
+/// A 12-step CH4 search over `clients` launched [`TEST_CLIENT`]s in
+/// `mode` (`target`: their address argument), with `potential` added to
+/// the `[potential]` table, in a fresh scratch directory: the summary, the
+/// lines of `steps.jsonl` and the directory.
+fn launched_client_search(
     python: &Path,
     label: &str,
-    address: &str,
-    target: &str,
+    clients: usize,
+    (address, target): (&str, &str),
     mode: &str,
     potential: &str,
-) -> (serde_json::Value, Vec<String>) {
+) -> (serde_json::Value, Vec<String>, PathBuf) {
     let dir = scratch(label);
     let address = address.replace("{name}", &unique(label));
     std::fs::copy(data("methane.extxyz"), dir.join("ch4.extxyz")).unwrap_or_else(|e| panic!("{e}"));
@@ -462,7 +488,7 @@ fn one_client_search(
         dir.join("client.py").display()
     );
     let config = format!(
-        "structure = \"ch4.extxyz\"\nseed = 3\n[potential]\nkind = \"ipi\"\naddress = \"{address}\"\nclients = 1\ncommand = \"{command}\"\n{potential}[search]\nsteps = 12\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
+        "structure = \"ch4.extxyz\"\nseed = 3\n[potential]\nkind = \"ipi\"\naddress = \"{address}\"\nclients = {clients}\ncommand = \"{command}\"\n{potential}[search]\nsteps = 12\n[moves]\ncoords = \"cartesian\"\nstep_width = 0.2\n"
     );
     std::fs::write(dir.join("run.toml"), config).unwrap_or_else(|e| panic!("{e}"));
     let output = spawn_curvhop(
@@ -478,7 +504,7 @@ fn one_client_search(
         .lines()
         .map(String::from)
         .collect();
-    (summary, steps)
+    (summary, steps, dir)
 }
 
 /// A launched client that hangs is killed after `timeout` and launched
@@ -492,8 +518,14 @@ fn a_hung_launched_client_is_killed_and_launched_again() {
         ("hang-unix", "unix:{name}", "{address}"),
         ("hang-tcp", "tcp:0", "{address}:{port}"),
     ] {
-        let (summary, steps) =
-            one_client_search(&python, label, address, target, "hang", "timeout = 2.0\n");
+        let (summary, steps, _) = launched_client_search(
+            &python,
+            label,
+            1,
+            (address, target),
+            "hang",
+            "timeout = 2.0\n",
+        );
         let failed: Vec<&String> = steps.iter().filter(|l| l.contains("killed")).collect();
         let engine = &summary["engine"];
         assert_eq!(engine["launched"], 2, "{label}: {engine}");
@@ -518,11 +550,11 @@ fn an_error_pattern_in_a_launched_client_s_log_fails_that_evaluation() {
     let Some(python) = python() else { return };
     let warning = "SCF run NOT converged";
     let search = |label: &str, potential: &str| {
-        let (summary, steps) = one_client_search(
+        let (summary, steps, _) = launched_client_search(
             &python,
             label,
-            "unix:{name}",
-            "{address}",
+            1,
+            ("unix:{name}", "{address}"),
             "warn",
             potential,
         );
@@ -540,4 +572,91 @@ fn an_error_pattern_in_a_launched_client_s_log_fails_that_evaluation() {
     assert_eq!(summary["failed_steps"], 0, "{summary}");
     assert_eq!(summary["engine"]["flagged"], 0, "{}", summary["engine"]);
     assert!(failed.is_empty(), "{failed:?}");
+}
+
+/// A geometry that a launched client dies on (a Python exception, as an
+/// SCC that does not converge raises) is retried once, on the other client
+/// when there are two and on the relaunched one when there is one; when
+/// that one dies too, the step fails with the exception's text and the
+/// search goes on with the relaunched clients.
+#[test]
+fn a_geometry_launched_clients_die_on_is_tried_twice_and_fails_with_their_exception() {
+    let Some(python) = python() else { return };
+    for clients in [1, 2] {
+        let label = format!("die-{clients}");
+        let started = Instant::now();
+        let (summary, steps, dir) = launched_client_search(
+            &python,
+            &label,
+            clients,
+            ("unix:{name}", "{address}"),
+            "die",
+            "timeout = 5.0\n",
+        );
+        let died: Vec<String> = std::fs::read_to_string(dir.join("died.txt"))
+            .unwrap_or_default()
+            .lines()
+            .map(String::from)
+            .collect();
+        assert_eq!(
+            died.len(),
+            2,
+            "{label}: attempts at the doomed geometry {died:?}"
+        );
+        assert_ne!(died[0], died[1], "{label}: two processes");
+        let failed: Vec<&String> = steps
+            .iter()
+            .filter(|l| l.contains("\"error\":\""))
+            .collect();
+        assert_eq!(summary["failed_steps"], 1, "{label}: {summary}");
+        assert_eq!(failed.len(), 1, "{label}: {failed:?}");
+        let exception = "RuntimeError: SCC did not converge in 100 iterations";
+        assert!(failed[0].contains(exception), "{label}: {}", failed[0]);
+        // Which of two clients gets the doomed geometry first varies.
+        let deaths: &[&str] = if clients == 1 {
+            &["launched client 1 died on this geometry twice"]
+        } else {
+            &[
+                "launched client 1 and launched client 2 both died on this geometry",
+                "launched client 2 and launched client 1 both died on this geometry",
+            ]
+        };
+        assert!(
+            deaths.iter().any(|d| failed[0].contains(d)),
+            "{label}: {}",
+            failed[0]
+        );
+        let engine = &summary["engine"];
+        assert_eq!(engine["died_twice"], 1, "{label}: {engine}");
+        assert_eq!(engine["requeues"], 1, "{label}: {engine}");
+        // Each death was launched again, and the later steps computed.
+        assert_eq!(engine["launched"], clients + 2, "{label}: {engine}");
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{label}: {:?}",
+            started.elapsed()
+        );
+    }
+}
+
+/// A launched client that answers with garbage and lives on is ended
+/// after the grace and launched again, and the evaluation's retry on the
+/// new one succeeds: no step fails.
+#[test]
+fn a_launched_client_sending_garbage_is_ended_and_its_evaluation_retried() {
+    let Some(python) = python() else { return };
+    let (summary, _, _) = launched_client_search(
+        &python,
+        "garbage",
+        1,
+        ("unix:{name}", "{address}"),
+        "garbage",
+        "timeout = 20.0\n",
+    );
+    let engine = &summary["engine"];
+    assert_eq!(summary["failed_steps"], 0, "{summary}");
+    assert_eq!(engine["broken_killed"], 1, "{engine}");
+    assert_eq!(engine["launched"], 2, "{engine}");
+    assert_eq!(engine["requeues"], 1, "{engine}");
+    assert_eq!(engine["died_twice"], 0, "{engine}");
 }

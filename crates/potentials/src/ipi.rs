@@ -47,11 +47,25 @@
 //!
 //! **Faults.** A client is never trusted: a header outside the protocol,
 //! a wrong atom count, a negative or oversized extra length, a closed or
-//! reset connection all disconnect that client, and its evaluation is
-//! requeued to another (or a relaunched) client. A client that gives no
-//! answer within `timeout` seconds is disconnected and that evaluation
-//! fails with the reason ([`PotentialError::Engine`]). When no client at all
-//! is connected for `timeout` seconds, the evaluation fails with
+//! reset connection all disconnect that client. When that happens after
+//! the positions reached it (the client died on this geometry: an engine
+//! that raised, crashed or was killed), the evaluation is retried once,
+//! [`MAX_ATTEMPTS`] in all: on another connected client when there is one
+//! (one computing something else is waited for), otherwise on the client
+//! launched again in the dead one's place. When the retry's client dies
+//! too, the evaluation fails ([`PotentialError::Engine`]) naming both
+//! deaths and, for launched clients, the last line each wrote to its
+//! `client.log` (an engine's exception), and the geometry is not handed
+//! out again; a search records that step as failed and goes on. A client
+//! found broken before the positions reached it (it died while idle) says
+//! nothing about the geometry: the evaluation goes to the next client
+//! without counting that as an attempt, up to [`MAX_HANDOUTS`] clients in
+//! all. A launched client that broke off gets [`DYING_GRACE`] to end (and
+//! to finish writing its log) and is then killed, its process group, so
+//! that the launcher starts it again. A client that gives no answer within
+//! `timeout` seconds is disconnected and that evaluation fails with the
+//! reason ([`PotentialError::Engine`]), without a retry. When no client at
+//! all is connected for `timeout` seconds, the evaluation fails with
 //! [`PotentialError::NoClient`], which a search takes as the signal to
 //! stop with a checkpoint.
 //!
@@ -107,8 +121,18 @@ pub const QUICK_EXIT: Duration = Duration::from_secs(2);
 /// Quick exits in a row after which a launched client is not started again.
 pub const QUICK_EXITS: u32 = 5;
 
-/// Attempts at one evaluation (the first and its requeues) before it fails.
-const MAX_ATTEMPTS: usize = 8;
+/// Clients an evaluation is handed to once its positions reached the
+/// first: a client dying on it gets one retry (see the module docs).
+pub const MAX_ATTEMPTS: usize = 2;
+/// Clients one evaluation is handed to in all, counting those found broken
+/// before its positions reached them.
+pub const MAX_HANDOUTS: usize = 8;
+/// How long a launched client that broke off gets to end before its process group is killed.
+pub const DYING_GRACE: Duration = Duration::from_secs(3);
+/// The most of a `client.log`'s end read for its last line, in bytes.
+const LOG_TAIL: u64 = 64 * 1024;
+/// The longest last log line quoted in an error, in characters.
+const QUOTED_LINE: usize = 400;
 /// How often the acceptor looks for new connections and the launcher at its processes.
 const POLL: Duration = Duration::from_millis(2);
 /// How long the launcher sleeps between looks at its processes.
@@ -318,14 +342,45 @@ struct Client {
     launched: Option<Launched>,
 }
 
+impl Client {
+    fn origin(&self) -> Origin {
+        match &self.launched {
+            Some(launched) => Origin::Launched(launched.slot),
+            None => Origin::Connection(self.id),
+        }
+    }
+
+    /// The client's name in errors.
+    fn who(&self) -> String {
+        match &self.launched {
+            Some(launched) => format!("launched client {}", launched.slot),
+            None => format!("client {}", self.id),
+        }
+    }
+}
+
+/// What a client is, for a retry on another: a launched client started
+/// again in its slot is the same one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Origin {
+    /// The launched client of slot K (`ipi-clients/NAME/K`).
+    Launched(usize),
+    /// A client started by someone else, by connection id.
+    Connection(usize),
+}
+
 /// A connection's launched client process.
 #[derive(Clone)]
 struct Launched {
+    /// Its slot K (`ipi-clients/NAME/K`).
+    slot: usize,
     /// Its process group (the shell's pid).
     group: u32,
     /// Its `client.log`, and how much of it has been looked at (bytes).
     log: PathBuf,
     seen: u64,
+    /// The log's length when this connection was accepted (bytes).
+    since: u64,
 }
 
 /// One client as the statistics show it.
@@ -373,15 +428,22 @@ pub struct IpiStatistics {
     /// Evaluations failed because the client's log showed `error_pattern`.
     #[serde(default)]
     pub flagged: u64,
+    /// Evaluations failed because their client and the retry's both died on them.
+    #[serde(default)]
+    pub died_twice: u64,
+    /// Launched clients killed because they broke off and did not end within [`DYING_GRACE`].
+    #[serde(default)]
+    pub broken_killed: usize,
     /// Every client that connected, by id.
     pub clients: Vec<ClientStatistics>,
 }
 
-/// The clients waiting for work and how many are connected at all.
+/// The clients waiting for work and which are connected at all.
 struct Pool {
     /// Free clients, longest idle first: work goes round all clients.
     idle: VecDeque<Client>,
-    connected: usize,
+    /// Every connected client, idle or busy: its id and origin.
+    connected: Vec<(usize, Origin)>,
     /// When the last client went away (or the server started), while none is connected.
     alone_since: Option<Instant>,
 }
@@ -396,9 +458,9 @@ struct Shared {
     statistics: Mutex<IpiStatistics>,
     /// The socket file's device and inode, to remove only our own.
     socket_file: Option<(u64, u64)>,
-    /// The launched clients now running: process group (the shell's pid)
-    /// and log file.
-    launched_groups: Mutex<Vec<(u32, PathBuf)>>,
+    /// The launched clients now running: process group (the shell's pid),
+    /// slot and log file.
+    launched_groups: Mutex<Vec<(u32, usize, PathBuf)>>,
 }
 
 /// Lock a mutex, taking over its data if a thread panicked with it held
@@ -425,6 +487,96 @@ impl std::fmt::Debug for IpiServer {
             .field("address", &self.shared.address)
             .finish_non_exhaustive()
     }
+}
+
+/// A client that broke off an evaluation, as the evaluation's error tells it.
+#[derive(Clone)]
+struct Death {
+    who: String,
+    origin: Origin,
+    reason: String,
+    /// A launched client's `client.log`, and the last line it wrote there
+    /// on this connection (curvhop's own notes left out).
+    log: Option<(PathBuf, Option<String>)>,
+    /// Its process did not end within [`DYING_GRACE`] and was killed.
+    killed: bool,
+}
+
+impl Death {
+    /// "WHO (REASON)", its log's last line and whether it was killed.
+    fn described(&self) -> String {
+        let mut text = format!("{} ({})", self.who, self.reason);
+        if let Some((_, Some(line))) = &self.log {
+            text.push_str(&format!(", its client.log ends: \"{line}\""));
+        }
+        if self.killed {
+            text.push_str(", its process did not end and was killed");
+        }
+        text
+    }
+}
+
+/// The error of an evaluation whose client and retry both died on it:
+/// who, why, and what the launched ones' logs end with.
+fn died_twice(deaths: &[Death]) -> String {
+    let (Some(first), Some(last)) = (deaths.first(), deaths.last()) else {
+        return "no client died".into();
+    };
+    let same = first.origin == last.origin;
+    let mut text = if same {
+        format!(
+            "{} died on this geometry twice ({}; then {})",
+            last.who, first.reason, last.reason
+        )
+    } else {
+        format!(
+            "{} and {} both died on this geometry ({}: {}; {}: {})",
+            first.who, last.who, first.who, first.reason, last.who, last.reason
+        )
+    };
+    let lines: Vec<(&Death, &PathBuf, &String)> = deaths
+        .iter()
+        .filter_map(|d| match &d.log {
+            Some((path, Some(line))) => Some((d, path, line)),
+            _ => None,
+        })
+        .collect();
+    match lines.as_slice() {
+        [] => {
+            if let Some((path, None)) = &last.log {
+                text.push_str(&format!(
+                    "; it wrote nothing to {} on this connection",
+                    path.display()
+                ));
+            }
+        }
+        [.., (_, path, line)] if same => {
+            text.push_str(&format!(
+                "; its client.log ends: \"{line}\" ({})",
+                path.display()
+            ));
+        }
+        [(_, _, a), (_, _, b)] if a == b => {
+            text.push_str(&format!("; both client.logs end: \"{a}\""));
+        }
+        lines => {
+            for (death, path, line) in lines {
+                text.push_str(&format!(
+                    "; {}'s client.log ends: \"{line}\" ({})",
+                    death.who,
+                    path.display()
+                ));
+            }
+        }
+    }
+    for death in deaths.iter().filter(|d| d.killed) {
+        text.push_str(&format!(
+            "; {}'s process did not end within {} s and was killed",
+            death.who,
+            DYING_GRACE.as_secs()
+        ));
+    }
+    text
 }
 
 /// How an exchange with a client failed.
@@ -541,7 +693,7 @@ impl IpiServer {
             timeout: Duration::from_secs_f64(options.timeout),
             pool: Mutex::new(Pool {
                 idle: VecDeque::new(),
-                connected: 0,
+                connected: Vec::new(),
                 alone_since: Some(Instant::now()),
             }),
             available: Condvar::new(),
@@ -597,7 +749,7 @@ impl IpiServer {
     /// What the server has seen so far.
     pub fn statistics(&self) -> IpiStatistics {
         let mut statistics = lock(&self.shared.statistics).clone();
-        statistics.clients_connected = lock(&self.shared.pool).connected;
+        statistics.clients_connected = lock(&self.shared.pool).connected.len();
         statistics
     }
 
@@ -605,7 +757,7 @@ impl IpiServer {
     pub fn wait_for_clients(&self, count: usize, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         let mut pool = lock(&self.shared.pool);
-        while pool.connected < count {
+        while pool.connected.len() < count {
             let now = Instant::now();
             if now >= deadline {
                 return false;
@@ -622,11 +774,24 @@ impl IpiServer {
 
     /// A free client: waits while all connected clients are busy, and fails
     /// with [`PotentialError::NoClient`] after `timeout` without any client.
-    fn take(&self) -> Result<Client, PotentialError> {
+    /// With `avoid` (the origin of a client that just died on this
+    /// evaluation), a client of another origin is taken, waited for while
+    /// one is connected and busy, and one of `avoid`'s only when no other
+    /// is connected.
+    fn take(&self, avoid: Option<Origin>) -> Result<Client, PotentialError> {
         let shared = &self.shared;
         let mut pool = lock(&shared.pool);
         loop {
-            if let Some(client) = pool.idle.pop_front() {
+            let other = |origin: Origin| Some(origin) != avoid;
+            let position = pool
+                .idle
+                .iter()
+                .position(|client| other(client.origin()))
+                .or_else(|| {
+                    let no_other = !pool.connected.iter().any(|(_, origin)| other(*origin));
+                    (no_other && !pool.idle.is_empty()).then_some(0)
+                });
+            if let Some(client) = position.and_then(|k| pool.idle.remove(k)) {
                 return Ok(client);
             }
             let wait = match pool.alone_since {
@@ -679,13 +844,63 @@ impl IpiServer {
         let mut pool = lock(&self.shared.pool);
         pool.idle.push_back(client);
         drop(pool);
-        self.shared.available.notify_one();
+        // All: a retry waiting for another client than its dead one's
+        // must not take the only wake-up from an evaluation this one suits.
+        self.shared.available.notify_all();
     }
 
     /// Disconnect a client that broke off or broke the protocol.
     fn drop_client(&self, client: Client, reason: &str) {
         client.stream.shutdown();
         disconnected(&self.shared, client.id, reason);
+    }
+
+    /// Disconnect a client that broke off an evaluation; a launched one's
+    /// process gets [`DYING_GRACE`] to end (the launcher then starts it
+    /// again) and is killed after it, and its log's last line is read
+    /// once it has ended, so that an exception it prints as it dies is in.
+    fn bury(&self, client: Client, reason: String) -> Death {
+        let (who, origin, launched) = (client.who(), client.origin(), client.launched.clone());
+        self.drop_client(client, &reason);
+        let (log, killed) = match launched {
+            None => (None, false),
+            Some(launched) => {
+                let killed = self.end_launched(launched.group);
+                let line = last_log_line(&launched.log, launched.since);
+                (Some((launched.log, line)), killed)
+            }
+        };
+        Death {
+            who,
+            origin,
+            reason,
+            log,
+            killed,
+        }
+    }
+
+    /// Wait up to [`DYING_GRACE`] for the launched process group `group`
+    /// (its leader) to end, and kill the group when it has not; whether it
+    /// was killed.
+    fn end_launched(&self, group: u32) -> bool {
+        let deadline = Instant::now() + DYING_GRACE;
+        while Instant::now() < deadline {
+            if !running(group) {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // Only a group the launcher still runs: an ended one's number may
+        // be another process's by now.
+        let ours = lock(&self.shared.launched_groups)
+            .iter()
+            .any(|(g, _, _)| *g == group);
+        if !(ours && running(group)) {
+            return false;
+        }
+        signal_group("-KILL", &format!("-{group}"));
+        lock(&self.shared.statistics).broken_killed += 1;
+        true
     }
 
     /// The cell sent to the engine for `structure` (rows, Å).
@@ -696,14 +911,44 @@ impl IpiServer {
             .map_or(self.vacuum_cell, |cell| *cell.vectors())
     }
 
-    /// One exchange: positions out, energy (Ha) and forces (Ha/Bohr) back.
+    /// `POSDATA` for `structure` and the `STATUS` after it, as one message.
+    fn posdata(&self, structure: &Structure) -> Result<Vec<u8>, PotentialError> {
+        let n = structure.len();
+        let h = transpose(&self.cell_for(structure));
+        let hb = scale(&h, 1.0 / BOHR);
+        let ih = invert(&hb).ok_or_else(|| PotentialError::Unsupported {
+            model: MODEL.into(),
+            reason: "the structure's cell is singular: an i-PI engine needs three lattice vectors"
+                .into(),
+        })?;
+        let mut message = Vec::with_capacity(HEADER_LENGTH * 2 + 8 * (18 + 3 * n) + 4);
+        message.extend_from_slice(&header(b"POSDATA"));
+        for row in hb.iter().chain(ih.iter()) {
+            for value in row {
+                message.extend_from_slice(&value.to_le_bytes());
+            }
+        }
+        message.extend_from_slice(&(n as i32).to_le_bytes());
+        for position in &structure.positions {
+            for value in position {
+                message.extend_from_slice(&(value / BOHR).to_le_bytes());
+            }
+        }
+        message.extend_from_slice(&header(b"STATUS"));
+        Ok(message)
+    }
+
+    /// One exchange: `posdata` (from [`Self::posdata`]) out, energy (Ha)
+    /// and forces (Ha/Bohr) back. `delivered` becomes true once the
+    /// positions are written, before the client's answer to them.
     fn exchange(
         &self,
         client: &mut Client,
-        structure: &Structure,
+        posdata: &[u8],
         forces: &mut [[f64; 3]],
+        delivered: &mut bool,
     ) -> Result<f64, Fault> {
-        let n = structure.len();
+        let n = forces.len();
         let deadline = Instant::now() + self.shared.timeout;
         let stream = &mut client.stream;
         let arm = |stream: &Stream, what: &str| -> Result<(), Fault> {
@@ -756,29 +1001,10 @@ impl IpiServer {
             }
         }
         // POSDATA and the next STATUS in one write: one system call, one packet.
-        let h = transpose(&self.cell_for(structure));
-        let hb = scale(&h, 1.0 / BOHR);
-        let ih = invert(&hb).ok_or_else(|| {
-            Fault::Broken("the structure's cell is singular (not the client's fault)".into())
-        })?;
-        let mut message = Vec::with_capacity(HEADER_LENGTH * 2 + 8 * (18 + 3 * n) + 4);
-        message.extend_from_slice(&header(b"POSDATA"));
-        for row in hb.iter().chain(ih.iter()) {
-            for value in row {
-                message.extend_from_slice(&value.to_le_bytes());
-            }
-        }
-        message.extend_from_slice(&(n as i32).to_le_bytes());
-        for position in &structure.positions {
-            for value in position {
-                message.extend_from_slice(&(value / BOHR).to_le_bytes());
-            }
-        }
-        message.extend_from_slice(&header(b"STATUS"));
         arm(stream, "POSDATA")?;
-        stream
-            .write_all(&message)
-            .map_err(|e| fault("POSDATA", e))?;
+        // A write cut off midway may have reached the client: it counts.
+        *delivered = true;
+        stream.write_all(posdata).map_err(|e| fault("POSDATA", e))?;
         arm(stream, "STATUS after POSDATA")?;
         let answer = read_header(stream, "STATUS after POSDATA")?;
         if answer != "HAVEDATA" {
@@ -851,13 +1077,17 @@ impl Potential for IpiServer {
                 reason: "the structure has no atoms".into(),
             });
         }
-        let mut broken = Vec::new();
-        for attempt in 0..MAX_ATTEMPTS {
-            let mut client = self.take()?;
-            if attempt > 0 {
+        let posdata = self.posdata(structure)?;
+        // Clients that died on this evaluation, and all that broke off it.
+        let mut deaths: Vec<Death> = Vec::new();
+        let mut broken: Vec<Death> = Vec::new();
+        for handout in 0..MAX_HANDOUTS {
+            let mut client = self.take(broken.last().map(|d| d.origin))?;
+            if handout > 0 {
                 lock(&self.shared.statistics).requeues += 1;
             }
-            match self.exchange(&mut client, structure, forces) {
+            let mut delivered = false;
+            match self.exchange(&mut client, &posdata, forces, &mut delivered) {
                 Ok(energy) => {
                     {
                         let mut statistics = lock(&self.shared.statistics);
@@ -909,21 +1139,36 @@ impl Potential for IpiServer {
                         }
                         None => "it was disconnected",
                     };
+                    let before = match deaths.first() {
+                        Some(death) => format!("retried after {}; ", death.described()),
+                        None => String::new(),
+                    };
                     return Err(PotentialError::Engine {
                         model: MODEL.into(),
-                        message: format!("client {id}: {reason}; {ended}"),
+                        message: format!("{before}client {id}: {reason}; {ended}"),
                     });
                 }
                 Err(Fault::Broken(reason)) => {
-                    broken.push(format!("client {}: {reason}", client.id));
-                    self.drop_client(client, &reason);
+                    let death = self.bury(client, reason);
+                    broken.push(death.clone());
+                    if delivered {
+                        deaths.push(death);
+                        if deaths.len() >= MAX_ATTEMPTS {
+                            lock(&self.shared.statistics).died_twice += 1;
+                            return Err(PotentialError::Engine {
+                                model: MODEL.into(),
+                                message: died_twice(&deaths),
+                            });
+                        }
+                    }
                 }
             }
         }
+        let broken: Vec<String> = broken.iter().map(Death::described).collect();
         Err(PotentialError::Engine {
             model: MODEL.into(),
             message: format!(
-                "{MAX_ATTEMPTS} clients in a row broke off this evaluation: {}",
+                "{MAX_HANDOUTS} clients in a row broke off this evaluation: {}",
                 broken.join("; ")
             ),
         })
@@ -961,11 +1206,13 @@ impl Drop for IpiServer {
 fn disconnected(shared: &Shared, id: usize, reason: &str) {
     {
         let mut pool = lock(&shared.pool);
-        pool.connected = pool.connected.saturating_sub(1);
-        if pool.connected == 0 {
+        pool.connected.retain(|(other, _)| *other != id);
+        if pool.connected.is_empty() {
             pool.alone_since = Some(Instant::now());
         }
     }
+    // A retry waiting for another client may now take the dead one's successor.
+    shared.available.notify_all();
     let mut statistics = lock(&shared.statistics);
     if let Some(c) = statistics.clients.get_mut(id - 1) {
         c.connected = false;
@@ -1012,14 +1259,15 @@ fn accept_loop(shared: &Shared, listener: &Listener) {
                     });
                     id
                 };
-                let mut pool = lock(&shared.pool);
-                pool.connected += 1;
-                pool.alone_since = None;
-                pool.idle.push_back(Client {
+                let client = Client {
                     id,
                     stream,
                     launched,
-                });
+                };
+                let mut pool = lock(&shared.pool);
+                pool.connected.push((id, client.origin()));
+                pool.alone_since = None;
+                pool.idle.push_back(client);
                 drop(pool);
                 shared.available.notify_all();
             }
@@ -1032,6 +1280,8 @@ fn accept_loop(shared: &Shared, listener: &Listener) {
 
 /// A launched client process and its restarts.
 struct Slot {
+    /// K, from 1.
+    number: usize,
     directory: PathBuf,
     command: String,
     child: Option<Child>,
@@ -1053,6 +1303,7 @@ impl Slot {
             .canonicalize()
             .map_err(|error| format!("{}: {error}", directory.display()))?;
         Ok(Self {
+            number: k,
             directory,
             command: substitute(template, address),
             child: None,
@@ -1182,7 +1433,7 @@ fn launch_loop(shared: &Shared, mut slots: Vec<Slot>) {
                     lock(&shared.statistics).launched += 1;
                     // Known before it can connect, so that the acceptor knows it.
                     if let Some(child) = &slot.child {
-                        lock(&shared.launched_groups).push((child.id(), slot.log()));
+                        lock(&shared.launched_groups).push((child.id(), slot.number, slot.log()));
                     }
                 }
                 Err(error) => {
@@ -1201,7 +1452,11 @@ fn launch_loop(shared: &Shared, mut slots: Vec<Slot>) {
 fn publish_groups(shared: &Shared, slots: &[Slot]) {
     *lock(&shared.launched_groups) = slots
         .iter()
-        .filter_map(|slot| slot.child.as_ref().map(|c| (c.id(), slot.log())))
+        .filter_map(|slot| {
+            slot.child
+                .as_ref()
+                .map(|c| (c.id(), slot.number, slot.log()))
+        })
         .collect();
 }
 
@@ -1213,7 +1468,7 @@ fn launched_client(shared: &Shared, stream: &Stream) -> Option<Launched> {
     if launched.is_empty() {
         return None;
     }
-    let groups: Vec<u32> = launched.iter().map(|(group, _)| *group).collect();
+    let groups: Vec<u32> = launched.iter().map(|(group, _, _)| *group).collect();
     let pid = match stream {
         Stream::Unix(s) => {
             let pid = rustix::net::sockopt::socket_peercred(s).ok()?.pid;
@@ -1222,10 +1477,16 @@ fn launched_client(shared: &Shared, stream: &Stream) -> Option<Launched> {
         Stream::Tcp(s) => tcp_peer_pid(s, &groups)?,
     };
     let group = process_group(pid)?;
-    let (_, log) = launched.into_iter().find(|(g, _)| *g == group)?;
+    let (_, slot, log) = launched.into_iter().find(|(g, _, _)| *g == group)?;
     // What the client wrote before its first evaluation is not an answer's.
     let seen = std::fs::metadata(&log).map_or(0, |m| m.len());
-    Some(Launched { group, log, seen })
+    Some(Launched {
+        slot,
+        group,
+        log,
+        seen,
+        since: seen,
+    })
 }
 
 /// Whether `pattern` is in what `launched` wrote to its log since the last
@@ -1243,6 +1504,41 @@ fn log_shows(launched: &mut Launched, pattern: &str) -> bool {
     launched.seen = start + text.len() as u64;
     let needle = pattern.as_bytes();
     !needle.is_empty() && text.windows(needle.len()).any(|w| w == needle)
+}
+
+/// Whether process `pid` exists and has not ended (a zombie has), from `/proc/PID/stat`.
+fn running(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // "PID (COMM) STATE …"; COMM may hold spaces and parentheses.
+    stat.rfind(')')
+        .and_then(|k| stat[k + 1..].split_whitespace().next())
+        .is_some_and(|state| state != "Z" && state != "X")
+}
+
+/// The last non-empty line of `log` written after its first `since`
+/// bytes, leaving out curvhop's own notes (`curvhop: …`); at most
+/// [`QUOTED_LINE`] characters of it.
+fn last_log_line(log: &Path, since: u64) -> Option<String> {
+    use std::io::{Seek, SeekFrom};
+    let mut file = std::fs::File::open(log).ok()?;
+    let length = file.metadata().ok()?.len();
+    file.seek(SeekFrom::Start(since.max(length.saturating_sub(LOG_TAIL))))
+        .ok()?;
+    let mut bytes = Vec::new();
+    file.take(LOG_TAIL).read_to_end(&mut bytes).ok()?;
+    let text = String::from_utf8_lossy(&bytes);
+    let line = text
+        .lines()
+        .map(str::trim)
+        .rev()
+        .find(|line| !line.is_empty() && !line.starts_with("curvhop: "))?;
+    Some(if line.chars().count() > QUOTED_LINE {
+        line.chars().take(QUOTED_LINE).chain(['…']).collect()
+    } else {
+        line.to_string()
+    })
 }
 
 /// The process group of process `pid`, from `/proc/PID/stat`.

@@ -1,6 +1,7 @@
 //! The i-PI server against mock clients written here from the protocol:
 //! every header, NEEDINIT never / once / every step, extras, units and the
-//! cell layout, malformed clients (requeued, never trusted), timeouts, no
+//! cell layout, malformed clients (requeued, never trusted), a geometry
+//! two clients die on (tried twice, then failed), timeouts, no
 //! client, EXIT and the socket file at the end, TCP.
 
 use std::io::{Read, Write};
@@ -453,6 +454,90 @@ fn malformed_clients_are_dropped_and_their_evaluation_requeued() {
         drop(server);
         bad.join().expect("bad mock");
         assert!(good.join().expect("good mock").exit);
+    }
+}
+
+/// Mock clients connected one after another, in that order (the server
+/// hands work to the longest idle first).
+fn clients_in_order(server: &IpiServer, name: &str, faults: &[Fault]) -> Vec<JoinHandle<Seen>> {
+    faults
+        .iter()
+        .enumerate()
+        .map(|(k, fault)| {
+            let extras = if *fault == Fault::None {
+                vec![0]
+            } else {
+                Vec::new()
+            };
+            let mock = client(name, Init::Never, fault.clone(), extras);
+            assert!(server.wait_for_clients(k + 1, Duration::from_secs(10)));
+            mock
+        })
+        .collect()
+}
+
+#[test]
+fn an_evaluation_two_clients_die_on_fails_and_is_not_handed_out_again() {
+    let name = unique("twice");
+    let structure = water();
+    let server = IpiServer::new(&options(&name, 10.0), &structure).expect("server");
+    let mocks = clients_in_order(
+        &server,
+        &name,
+        &[Fault::CloseMidway, Fault::CloseMidway, Fault::None],
+    );
+    match evaluate(&server, &structure) {
+        Err(PotentialError::Engine { message, .. }) => {
+            assert!(
+                message.contains("client 1 and client 2 both died on this geometry"),
+                "{message}"
+            );
+            assert!(
+                message.contains("connection closed at FORCEREADY"),
+                "{message}"
+            );
+        }
+        other => panic!("expected the evaluation to fail, got {other:?}"),
+    }
+    let statistics = server.statistics();
+    assert_eq!(statistics.requeues, 1, "{statistics:?}");
+    assert_eq!(statistics.died_twice, 1, "{statistics:?}");
+    assert_eq!(statistics.clients_connected, 1, "{statistics:?}");
+    // The healthy third client never saw that geometry, and serves the next.
+    assert_mock_result(evaluate(&server, &structure).expect("next"), &structure);
+    assert_eq!(server.statistics().clients[2].evaluations, 1);
+    drop(server);
+    let seen: Vec<Seen> = mocks.into_iter().map(|m| m.join().expect("mock")).collect();
+    assert_eq!(seen[2].positions.len(), 1);
+    assert!(seen[2].exit);
+}
+
+#[test]
+fn clients_broken_before_the_positions_reach_them_are_not_attempts() {
+    let name = unique("stale");
+    let structure = water();
+    let server = IpiServer::new(&options(&name, 10.0), &structure).expect("server");
+    // Garbage in answer to STATUS: the geometry was never sent to them.
+    let mocks = clients_in_order(
+        &server,
+        &name,
+        &[
+            Fault::Garbage,
+            Fault::CloseMidway,
+            Fault::WrongHeader,
+            Fault::None,
+        ],
+    );
+    assert_mock_result(
+        evaluate(&server, &structure).expect("fourth client"),
+        &structure,
+    );
+    let statistics = server.statistics();
+    assert_eq!(statistics.requeues, 3, "{statistics:?}");
+    assert_eq!(statistics.died_twice, 0, "{statistics:?}");
+    drop(server);
+    for mock in mocks {
+        mock.join().expect("mock");
     }
 }
 
