@@ -457,10 +457,13 @@ fn malformed_clients_are_dropped_and_their_evaluation_requeued() {
     }
 }
 
-/// Mock clients connected one after another, in that order (the server
-/// hands work to the longest idle first).
-fn clients_in_order(server: &IpiServer, name: &str, faults: &[Fault]) -> Vec<JoinHandle<Seen>> {
-    faults
+/// A server for [`water`] and mock clients with `faults`, connected one
+/// after another in that order (the server hands work to the longest idle
+/// first).
+fn server_with_clients(label: &str, faults: &[Fault]) -> (IpiServer, Vec<JoinHandle<Seen>>) {
+    let name = unique(label);
+    let server = IpiServer::new(&options(&name, 10.0), &water()).expect("server");
+    let mocks = faults
         .iter()
         .enumerate()
         .map(|(k, fault)| {
@@ -469,21 +472,19 @@ fn clients_in_order(server: &IpiServer, name: &str, faults: &[Fault]) -> Vec<Joi
             } else {
                 Vec::new()
             };
-            let mock = client(name, Init::Never, fault.clone(), extras);
+            let mock = client(&name, Init::Never, fault.clone(), extras);
             assert!(server.wait_for_clients(k + 1, Duration::from_secs(10)));
             mock
         })
-        .collect()
+        .collect();
+    (server, mocks)
 }
 
 #[test]
 fn an_evaluation_two_clients_die_on_fails_and_is_not_handed_out_again() {
-    let name = unique("twice");
     let structure = water();
-    let server = IpiServer::new(&options(&name, 10.0), &structure).expect("server");
-    let mocks = clients_in_order(
-        &server,
-        &name,
+    let (server, mocks) = server_with_clients(
+        "twice",
         &[Fault::CloseMidway, Fault::CloseMidway, Fault::None],
     );
     match evaluate(&server, &structure) {
@@ -514,13 +515,11 @@ fn an_evaluation_two_clients_die_on_fails_and_is_not_handed_out_again() {
 
 #[test]
 fn clients_broken_before_the_positions_reach_them_are_not_attempts() {
-    let name = unique("stale");
     let structure = water();
-    let server = IpiServer::new(&options(&name, 10.0), &structure).expect("server");
-    // Garbage in answer to STATUS: the geometry was never sent to them.
-    let mocks = clients_in_order(
-        &server,
-        &name,
+    // Garbage or a wrong header in answer to STATUS: the geometry was never
+    // sent to those two.
+    let (server, mocks) = server_with_clients(
+        "stale",
         &[
             Fault::Garbage,
             Fault::CloseMidway,
