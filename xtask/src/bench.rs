@@ -154,8 +154,13 @@ pub fn project_root() -> PathBuf {
     manifest.parent().map(PathBuf::from).unwrap_or(manifest)
 }
 
-/// `target/release/curvhop`, built first so that it is this source's.
+/// `target/release/curvhop`, built first so that it is this source's; or
+/// the program `CURVHOP_PROGRAM` names, used as it is (a long bench keeps
+/// its own copy while the source changes).
 pub fn curvhop_program() -> Result<PathBuf> {
+    if let Some(program) = std::env::var_os("CURVHOP_PROGRAM").filter(|p| !p.is_empty()) {
+        return Ok(PathBuf::from(program));
+    }
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let status = Command::new(cargo)
         .args([

@@ -40,6 +40,8 @@ enum Engine {
     Gfnff,
     /// GFN2-xTB through libxtb (a subset of Table I).
     Gfn2,
+    /// SCC-DFTB (mio) from dftb-rs over the i-PI server (a subset of Table I).
+    Dftb,
 }
 
 impl Engine {
@@ -48,16 +50,31 @@ impl Engine {
             Engine::Embedded => "embedded",
             Engine::Gfnff => "gfnff",
             Engine::Gfn2 => "gfn2",
+            Engine::Dftb => "dftb",
         }
     }
 
-    /// The `[potential]` table for the gas-phase molecule.
-    fn molecule_potential(self) -> &'static str {
-        match self {
-            Engine::Embedded => "[potential]\nkind = \"valence\"\n",
-            Engine::Gfnff => "[potential]\nkind = \"xtb\"\nmethod = \"gfnff\"\n",
-            Engine::Gfn2 => "[potential]\nkind = \"xtb\"\nmethod = \"gfn2\"\n",
-        }
+    /// The `[potential]` table for the gas-phase molecule `structure`;
+    /// `socket` names the run's own i-PI socket (runs go on side by side).
+    fn molecule_potential(self, structure: &Path, socket: &str) -> Result<String> {
+        Ok(match self {
+            Engine::Embedded => "[potential]\nkind = \"valence\"\n".into(),
+            Engine::Gfnff => "[potential]\nkind = \"xtb\"\nmethod = \"gfnff\"\n".into(),
+            Engine::Gfn2 => "[potential]\nkind = \"xtb\"\nmethod = \"gfn2\"\n".into(),
+            Engine::Dftb => {
+                let python = dftb_python()?;
+                let client = project_root().join("examples/engines/dftb_mio.py");
+                // One client per run, one thread per client: two runs fill two cores.
+                format!(
+                    "[potential]\nkind = \"ipi\"\naddress = \"unix:{socket}\"\nclients = 1\n\
+                     timeout = 120.0\ncommand = \"RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 exec {} {} {} \
+                     unix:{{name}}\"\n",
+                    python.display(),
+                    client.display(),
+                    structure.display()
+                )
+            }
+        })
     }
 
     /// The quench both protocols use on this engine, when they share one:
@@ -67,7 +84,7 @@ impl Engine {
     fn shared_quench(self) -> Option<&'static str> {
         match self {
             Engine::Embedded | Engine::Gfnff => None,
-            Engine::Gfn2 => Some("internal"),
+            Engine::Gfn2 | Engine::Dftb => Some("internal"),
         }
     }
 
@@ -80,6 +97,11 @@ impl Engine {
             }
             Engine::Gfnff => "GFN-FF through libxtb",
             Engine::Gfn2 => "GFN2-xTB through libxtb",
+            Engine::Dftb => {
+                "SCC-DFTB with the mio-1-1 set from dftb-rs 0.1.1 (PyPI `dftb-rs-python`, GPL, \
+                 a separate client process: `examples/engines/dftb_mio.py`) over curvhop's i-PI \
+                 server, one client per run"
+            }
         }
     }
 }
@@ -143,6 +165,49 @@ impl Protocol {
     }
 }
 
+/// The pinned dftb-rs and ASE of the DFTB client's virtualenv.
+const DFTB_PACKAGES: [&str; 2] = ["dftb-rs-python==0.1.1", "ase==3.30.0"];
+
+/// The Python of the DFTB client's throwaway virtualenv (`target/dftb-venv`),
+/// made and filled with [`DFTB_PACKAGES`] on first use (dftb-rs builds from
+/// source in ~5 min), or the one `CURVHOP_DFTB_PYTHON` names.
+fn dftb_python() -> Result<PathBuf> {
+    if let Some(python) = std::env::var_os("CURVHOP_DFTB_PYTHON").filter(|p| !p.is_empty()) {
+        return Ok(PathBuf::from(python));
+    }
+    let venv = project_root().join("target").join("dftb-venv");
+    let python = venv.join("bin").join("python");
+    let ready = |python: &Path| {
+        Command::new(python)
+            .args(["-c", "import dftb_rs, ase"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if !ready(&python) {
+        eprintln!(
+            "bench-paper: installing {} into {}",
+            DFTB_PACKAGES.join(" "),
+            venv.display()
+        );
+        let made = Command::new("python3")
+            .args(["-m", "venv"])
+            .arg(&venv)
+            .status()?;
+        let installed = Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet"])
+            .args(DFTB_PACKAGES)
+            .status()?;
+        if !made.success() || !installed.success() || !ready(&python) {
+            bail!(
+                "cannot install {} into {}",
+                DFTB_PACKAGES.join(" "),
+                venv.display()
+            );
+        }
+    }
+    Ok(python)
+}
+
 /// The settings of `cargo xtask bench-paper`.
 struct Options {
     engine: Engine,
@@ -156,7 +221,7 @@ struct Options {
     jobs: usize,
 }
 
-const USAGE: &str = "usage: cargo xtask bench-paper [--engine embedded|gfnff|gfn2] \
+const USAGE: &str = "usage: cargo xtask bench-paper [--engine embedded|gfnff|gfn2|dftb] \
                      [--protocol paper|curvhop|both] [--set TABLE.KEY=VALUE]... [--seeds N] \
                      [--quick] [--only table1|table2|ch4] [--out DIR] [--jobs N]";
 
@@ -186,6 +251,7 @@ fn parse(args: &[String]) -> Result<Options> {
                     "embedded" | "default" => Engine::Embedded,
                     "gfnff" => Engine::Gfnff,
                     "gfn2" => Engine::Gfn2,
+                    "dftb" => Engine::Dftb,
                     other => bail!("unknown engine `{other}`; {USAGE}"),
                 }
             }
@@ -388,15 +454,25 @@ impl Run {
         }
     }
 
-    fn config(&self, engine: Engine, sets: &[(String, String, String)]) -> String {
+    fn config(&self, engine: Engine, sets: &[(String, String, String)]) -> Result<String> {
+        let socket = format!(
+            "curvhop-bench-{}-{}-seed{}",
+            self.protocol.name(),
+            self.moves.slug(),
+            self.seed
+        );
         let (potential, surface) = match self.system {
-            System::RetinoicAcid => (engine.molecule_potential(), false),
-            System::BetaAcidAu => (COMPOSITE_AU, true),
-            System::MethaneAg => (COMPOSITE_AG, true),
+            System::RetinoicAcid => (
+                engine.molecule_potential(&self.structure(), &socket)?,
+                false,
+            ),
+            System::BetaAcidAu => (COMPOSITE_AU.to_string(), true),
+            System::MethaneAg => (COMPOSITE_AG.to_string(), true),
         };
         let mut text = format!(
-            "# cargo xtask bench-paper: {}\nstructure = \"{}\"\nseed = {}\n{potential}[search]\nsteps = {}\ntemperature = 300.0\nacceptance = \"lowest\"\n",
+            "# cargo xtask bench-paper: {}\n# curvhop's defaults: {}\nstructure = \"{}\"\nseed = {}\n{potential}[search]\nsteps = {}\ntemperature = 300.0\nacceptance = \"lowest\"\n",
             self.moves.label(),
+            defaults_fingerprint(),
             self.structure().display(),
             self.seed,
             self.steps
@@ -410,8 +486,29 @@ impl Run {
             let _ = writeln!(text, "optimizer = \"{optimizer}\"");
         }
         text.push_str(&self.moves.toml(surface, self.protocol));
-        with_sets(&text, sets)
+        Ok(with_sets(&text, sets))
     }
+}
+
+/// A fingerprint of curvhop's defaults for the keys a run's config leaves
+/// unset (`[search]`, `[relax]`, `[moves]`, `[duplicates]`), written into
+/// every run's config: a run is reused only while its config is unchanged,
+/// so a changed default reruns it, and nothing else does.
+fn defaults_fingerprint() -> String {
+    let defaults = json!({
+        "search": search::config::SearchOptions::default(),
+        "relax": relax::RelaxOptions::default(),
+        "moves": search::moves::MoveOptions::default(),
+        "duplicates": DuplicateOptions::default(),
+    });
+    // FNV-1a over the JSON text: stable across builds, unlike std's hasher.
+    let hash = defaults
+        .to_string()
+        .bytes()
+        .fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+        });
+    format!("{hash:016x}")
 }
 
 /// `config` with each (table, key, value) of `sets` set: the key's line
@@ -538,7 +635,7 @@ fn run_one(
     sets: &[(String, String, String)],
     run: &Run,
 ) -> Result<bool> {
-    let config = run.config(engine, sets);
+    let config = run.config(engine, sets)?;
     let config_path = run.dir.join("run.toml");
     let out = run.dir.join("out");
     let same_config = std::fs::read_to_string(&config_path).is_ok_and(|old| old == config);
@@ -1297,6 +1394,8 @@ pub fn run(args: &[String]) -> Result<()> {
                 table1_gfn2_cells()
             }
         }
+        // The headline pair: the paper's reference CC row and its best cell.
+        Engine::Dftb if wants("table1") => table1_cells(true),
         _ => Vec::new(),
     };
     let table2 = if engine == Engine::Embedded && wants("table2") {
