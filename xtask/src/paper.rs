@@ -109,10 +109,13 @@ impl Engine {
 /// Whose way of searching a run follows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Protocol {
-    /// What the paper's code did: first-order (linear) moves applied once,
-    /// no redraw, no shortening; a trial is dissociated only when its
-    /// molecule's bond graph falls into fragments, every other trial is
-    /// relaxed; Cartesian BFGS with the embedded models.
+    /// What the paper's code did (winak's `betterhopping.py`): first-order
+    /// (linear) moves applied once, no redraw, no shortening; every trial
+    /// relaxed, none rejected before relaxation (its `manalyzer.py` sorted
+    /// the dissociated minima out afterwards); the walker stays on intact
+    /// minima (that code rolled back to the last intact molecule when a
+    /// dissociated one gave no coordinates); Cartesian BFGS with the
+    /// embedded models.
     Paper,
     /// curvhop's defaults.
     Curvhop,
@@ -151,7 +154,7 @@ impl Protocol {
     /// The protocol's lines of `[search]` (after the bench's own).
     fn search_toml(self) -> &'static str {
         match self {
-            Protocol::Paper => "dissociation_check = true\ndissociation = \"fragments\"\n",
+            Protocol::Paper => "dissociation_check = false\naccept_dissociated = false\n",
             Protocol::Curvhop => "",
         }
     }
@@ -1550,10 +1553,11 @@ pub fn run(args: &[String]) -> Result<()> {
     for &p in &protocols {
         let what = match p {
             Protocol::Paper => {
-                "what the paper's code did: the first-order step B̃⁻¹Δd applied once \
-                 (`realize = \"linear\"`, no redraw, no shortening); a trial is dissociated \
-                 only when its molecule's bond graph (covalent radii + 0.5 Å) falls into \
-                 fragments, every other trial is relaxed (Cartesian trials too)"
+                "what the paper's code did (winak's `betterhopping.py`): the first-order \
+                 step B̃⁻¹Δd applied once (`realize = \"linear\"`, no redraw, no \
+                 shortening); every trial relaxed, none rejected before relaxation (the \
+                 paper's analysis sorted the dissociated minima out afterwards, as the counts \
+                 here do); the walker moves to intact minima only"
             }
             Protocol::Curvhop => {
                 "`curvhop search` with its defaults: curvilinear steps back-transformed \
