@@ -142,11 +142,20 @@ pub enum Acceptance {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum NewContacts {
-    /// Reject it before relaxation, as a dissociation (the seed paper's rule).
-    #[default]
+    /// Reject it before relaxation, as a dissociation.
     Reject,
-    /// Relax it; the relaxed minimum is classified as any other.
+    /// Relax it; the relaxed minimum is classified as any other (the
+    /// default: on retinoic acid it finds 3.4× the distinct minima per
+    /// gradient evaluation, BENCHMARKS.md "defaults").
+    #[default]
     Relax,
+}
+
+impl NewContacts {
+    /// What a checkpoint written before the key existed did: it rejected them.
+    fn before_the_key() -> Self {
+        NewContacts::Reject
+    }
 }
 
 /// Which displaced trials the dissociation check rejects before relaxation.
@@ -158,7 +167,7 @@ pub enum Dissociation {
     #[default]
     Bonds,
     /// Only a trial whose molecule's bond graph falls into fragments is
-    /// dissociated (the rule of the seed paper's code); every other trial
+    /// dissociated (the rule the seed paper's analysis applied to minima); every other trial
     /// is relaxed, whatever bonds it broke or formed.
     Fragments,
 }
@@ -180,7 +189,7 @@ pub struct BasinSettings {
     pub accept_dissociated: bool,
     /// With the dissociation check on: reject or relax a trial whose only
     /// change is a new contact.
-    #[serde(default)]
+    #[serde(default = "NewContacts::before_the_key")]
     pub new_contacts: NewContacts,
     /// With the dissociation check on: what makes a trial dissociated.
     #[serde(default)]

@@ -121,14 +121,15 @@ pub struct SearchOptions {
     /// dissociation check is off, so a checked search stays on intact molecules).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub accept_dissociated: Option<bool>,
-    /// With the dissociation check: `"reject"` a displaced trial whose only
-    /// change is a new contact between molecule atoms (default, the seed
-    /// paper's rule: it counts as a dissociation) or `"relax"` it.
+    /// With the dissociation check: `"relax"` a displaced trial whose only
+    /// change is a new contact between molecule atoms (default) or
+    /// `"reject"` it as a dissociation.
     pub new_contacts: NewContacts,
     /// With the dissociation check: `"bonds"` (default) calls a trial with a
     /// broken molecular bond dissociated (and one with a new contact, as
     /// `new_contacts` says), `"fragments"` only a trial whose molecule fell
-    /// into fragments (the seed paper's code; `new_contacts` is then moot).
+    /// into fragments (the seed paper's dissociation rule; `new_contacts` is
+    /// then moot).
     pub dissociation: Dissociation,
     /// The molecules (atom selections, the grammar of [`atoms::selection`]); default: the bonded fragments of
     /// H, B, C, N, O, F, Si, P, S, Cl, As, Se, Br, Te, I atoms.
@@ -161,7 +162,7 @@ impl Default for SearchOptions {
             walkers: 1,
             dissociation_check: None,
             accept_dissociated: None,
-            new_contacts: NewContacts::Reject,
+            new_contacts: NewContacts::Relax,
             dissociation: Dissociation::Bonds,
             molecules: None,
             bond_tolerance: 0.5,

@@ -127,7 +127,8 @@ impl Observer for Seen {
 fn settings(steps: u64, walkers: usize) -> BasinSettings {
     BasinSettings {
         steps,
-        kt: 0.8,
+        // Cold enough that some steps are rejected (the victim below is one).
+        kt: 0.1,
         acceptance: Acceptance::Lowest,
         walkers,
         dissociation_check: false,
