@@ -217,6 +217,8 @@ struct Options {
     protocols: Vec<Protocol>,
     /// Config lines set on top of the protocols' (`TABLE.KEY`, value as TOML).
     sets: Vec<(String, String, String)>,
+    /// Only the cells with these slugs (e.g. `dic25c-dr2.50`); empty: every cell.
+    cells: Vec<String>,
     seeds: u64,
     quick: bool,
     only: Option<String>,
@@ -225,7 +227,7 @@ struct Options {
 }
 
 const USAGE: &str = "usage: cargo xtask bench-paper [--engine embedded|gfnff|gfn2|dftb] \
-                     [--protocol paper|curvhop|both] [--set TABLE.KEY=VALUE]... [--seeds N] \
+                     [--protocol paper|curvhop|both] [--set TABLE.KEY=VALUE]... [--cell SLUG]... [--seeds N] \
                      [--quick] [--only table1|table2|ch4] [--out DIR] [--jobs N]";
 
 fn parse(args: &[String]) -> Result<Options> {
@@ -233,6 +235,7 @@ fn parse(args: &[String]) -> Result<Options> {
         engine: Engine::Embedded,
         protocols: vec![Protocol::Paper, Protocol::Curvhop],
         sets: Vec::new(),
+        cells: Vec::new(),
         seeds: 5,
         quick: false,
         only: None,
@@ -284,6 +287,7 @@ fn parse(args: &[String]) -> Result<Options> {
                 };
                 options.sets.push((table, key, v));
             }
+            "--cell" => options.cells.push(value("--cell")?),
             "--seeds" => {
                 let text = value("--seeds")?;
                 seeds = Some(
@@ -1411,6 +1415,23 @@ pub fn run(args: &[String]) -> Result<()> {
     } else {
         Vec::new()
     };
+    // `--cell`: a part of the tables now, the rest in later invocations.
+    let known: Vec<String> = table1
+        .iter()
+        .map(|(m, _)| m.slug())
+        .chain(table2.iter().map(|(m, _)| m.slug()))
+        .chain(ch4.iter().map(|(m, _)| m.slug()))
+        .collect();
+    if let Some(unknown) = options.cells.iter().find(|c| !known.contains(c)) {
+        bail!(
+            "--cell {unknown}: not a cell of this engine's tables; cells: {}",
+            known.join(", ")
+        );
+    }
+    let chosen = |m: &Moves| options.cells.is_empty() || options.cells.contains(&m.slug());
+    let table1: Vec<(Moves, Option<f64>)> = table1.into_iter().filter(|(m, _)| chosen(m)).collect();
+    let table2: Vec<(Moves, [f64; 4])> = table2.into_iter().filter(|(m, _)| chosen(m)).collect();
+    let ch4: Vec<(Moves, u64)> = ch4.into_iter().filter(|(m, _)| chosen(m)).collect();
     let gas_steps = if options.quick { 20 } else { 100 };
     let make =
         |protocol: Protocol, system: System, moves: &Moves, steps: u64, seed: u64, table: &str| {
@@ -1526,6 +1547,9 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         for (t, k, v) in &options.sets {
             let _ = write!(c, " --set '{t}.{k}={v}'");
+        }
+        for cell in &options.cells {
+            let _ = write!(c, " --cell {cell}");
         }
         if options.quick {
             c.push_str(" --quick");
