@@ -629,10 +629,18 @@ fn a_geometry_launched_clients_die_on_is_tried_twice_and_fails_with_their_except
         let engine = &summary["engine"];
         assert_eq!(engine["died_twice"], 1, "{label}: {engine}");
         assert_eq!(engine["requeues"], 1, "{label}: {engine}");
-        // Each death was launched again, and the later steps computed.
-        assert_eq!(engine["launched"], clients + 2, "{label}: {engine}");
+        // The dead clients were launched again and the later steps
+        // computed; with two clients the other one may carry the search to
+        // its end before the second dead one is started again.
+        let launched = engine["launched"].as_u64().unwrap_or(0);
+        let expected = clients as u64;
         assert!(
-            started.elapsed() < Duration::from_secs(10),
+            (expected + 1..=expected + 2).contains(&launched),
+            "{label}: {engine}"
+        );
+        // A guard against a hang, not a speed target.
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
             "{label}: {:?}",
             started.elapsed()
         );
