@@ -185,14 +185,14 @@ pub fn curvhop_program() -> Result<PathBuf> {
 }
 
 /// The peers from PyPI, pinned to the versions BENCHMARKS.md's tables were
-/// measured with, so that a fresh virtualenv runs the same peer code; each
-/// distribution imports under its own name.
-const PEERS: [(&str, &str); 5] = [
-    ("ase", "3.29.0"),
-    ("scipy", "1.17.1"),
-    ("geometric", "1.1.1"),
-    ("pele", "0.1.2"),
-    ("tblite", "0.8.0"),
+/// measured with, so that a fresh virtualenv runs the same peer code:
+/// (distribution, module it imports as, version).
+const PEERS: [(&str, &str, &str); 5] = [
+    ("ase", "ase", "3.29.0"),
+    ("scipy", "scipy", "1.17.1"),
+    ("geometric", "geometric", "1.1.1"),
+    ("pele", "pele", "0.1.2"),
+    ("tblite", "tblite", "0.8.0"),
 ];
 
 /// The Python of the peers' virtualenv (`target/peers-venv`), created and
@@ -200,19 +200,28 @@ const PEERS: [(&str, &str); 5] = [
 /// differs), or the one `CURVHOP_PYTHON` names (used as it is; empty counts
 /// as unset).
 pub fn peer_python() -> Result<PathBuf> {
-    // An existing environment with the peers installed (e.g. another
-    // worktree's); set but empty counts as unset.
-    if let Some(python) = std::env::var_os("CURVHOP_PYTHON").filter(|p| !p.is_empty()) {
+    venv_python("CURVHOP_PYTHON", "peers-venv", &PEERS)
+}
+
+/// The Python of the throwaway virtualenv `target/DIR` holding `pins`
+/// (distribution, module, version) from PyPI, created and filled on first
+/// use (and again when a version differs or a module does not import), or
+/// the one the environment variable `env` names, used as it is (an existing
+/// environment, e.g. another worktree's; set but empty counts as unset).
+pub fn venv_python(env: &str, dir: &str, pins: &[(&str, &str, &str)]) -> Result<PathBuf> {
+    if let Some(python) = std::env::var_os(env).filter(|p| !p.is_empty()) {
         return Ok(PathBuf::from(python));
     }
-    let venv = project_root().join("target").join("peers-venv");
+    let venv = project_root().join("target").join(dir);
     let python = venv.join("bin").join("python");
     if !python.exists() {
         run_checked(Command::new("python3").args(["-m", "venv"]).arg(&venv))?;
     }
-    let checks: Vec<String> = PEERS
+    let checks: Vec<String> = pins
         .iter()
-        .map(|(name, version)| format!("import {name}; assert version({name:?}) == {version:?}"))
+        .map(|(distribution, module, version)| {
+            format!("import {module}; assert version({distribution:?}) == {version:?}")
+        })
         .collect();
     let probe = Command::new(&python)
         .args([
@@ -224,14 +233,14 @@ pub fn peer_python() -> Result<PathBuf> {
         ])
         .output()?;
     if !probe.status.success() {
-        let pins: Vec<String> = PEERS
+        let requirements: Vec<String> = pins
             .iter()
-            .map(|(name, version)| format!("{name}=={version}"))
+            .map(|(distribution, _, version)| format!("{distribution}=={version}"))
             .collect();
         run_checked(
             Command::new(&python)
                 .args(["-m", "pip", "install", "--quiet"])
-                .args(&pins),
+                .args(&requirements),
         )?;
     }
     Ok(python)

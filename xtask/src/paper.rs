@@ -29,7 +29,7 @@ use search::output::{SUMMARY_FILE, read_checkpoint, read_steps};
 use search::{Checkpoint, StepRecord};
 use serde_json::{Value, json};
 
-use crate::bench::{curvhop_program, project_root};
+use crate::bench::{curvhop_program, project_root, venv_python};
 
 /// Which energy model the molecule runs use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -55,14 +55,22 @@ impl Engine {
     }
 
     /// The `[potential]` table for the gas-phase molecule `structure`;
-    /// `socket` names the run's own i-PI socket (runs go on side by side).
-    fn molecule_potential(self, structure: &Path, socket: &str) -> Result<String> {
+    /// `socket` names the run's own i-PI socket (runs go on side by side),
+    /// `python` the client's Python (DFTB).
+    fn molecule_potential(
+        self,
+        structure: &Path,
+        socket: &str,
+        python: Option<&Path>,
+    ) -> Result<String> {
         Ok(match self {
             Engine::Embedded => "[potential]\nkind = \"valence\"\n".into(),
             Engine::Gfnff => "[potential]\nkind = \"xtb\"\nmethod = \"gfnff\"\n".into(),
             Engine::Gfn2 => "[potential]\nkind = \"xtb\"\nmethod = \"gfn2\"\n".into(),
             Engine::Dftb => {
-                let python = dftb_python()?;
+                let Some(python) = python else {
+                    bail!("the DFTB client's Python was not found before the runs");
+                };
                 let client = project_root().join("examples/engines/dftb_mio.py");
                 // One client per run, one thread per client: two runs fill two cores.
                 format!(
@@ -168,47 +176,25 @@ impl Protocol {
     }
 }
 
-/// The pinned dftb-rs and ASE of the DFTB client's virtualenv.
-const DFTB_PACKAGES: [&str; 2] = ["dftb-rs-python==0.1.1", "ase==3.30.0"];
+/// The pinned dftb-rs and ASE of the DFTB client's virtualenv:
+/// (distribution, module, version).
+const DFTB_PACKAGES: [(&str, &str, &str); 2] = [
+    ("dftb-rs-python", "dftb_rs", "0.1.1"),
+    ("ase", "ase", "3.30.0"),
+];
 
-/// The Python of the DFTB client's throwaway virtualenv (`target/dftb-venv`),
-/// made and filled with [`DFTB_PACKAGES`] on first use (dftb-rs builds from
-/// source in ~5 min), or the one `CURVHOP_DFTB_PYTHON` names.
+/// The Python of the DFTB client's throwaway virtualenv (`target/dftb-venv`,
+/// dftb-rs builds from source in ~5 min), or the one `CURVHOP_DFTB_PYTHON` names.
 fn dftb_python() -> Result<PathBuf> {
-    if let Some(python) = std::env::var_os("CURVHOP_DFTB_PYTHON").filter(|p| !p.is_empty()) {
-        return Ok(PathBuf::from(python));
-    }
-    let venv = project_root().join("target").join("dftb-venv");
-    let python = venv.join("bin").join("python");
-    let ready = |python: &Path| {
-        Command::new(python)
-            .args(["-c", "import dftb_rs, ase"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if !ready(&python) {
-        eprintln!(
-            "bench-paper: installing {} into {}",
-            DFTB_PACKAGES.join(" "),
-            venv.display()
-        );
-        let made = Command::new("python3")
-            .args(["-m", "venv"])
-            .arg(&venv)
-            .status()?;
-        let installed = Command::new(&python)
-            .args(["-m", "pip", "install", "--quiet"])
-            .args(DFTB_PACKAGES)
-            .status()?;
-        if !made.success() || !installed.success() || !ready(&python) {
-            bail!(
-                "cannot install {} into {}",
-                DFTB_PACKAGES.join(" "),
-                venv.display()
-            );
-        }
-    }
-    Ok(python)
+    venv_python("CURVHOP_DFTB_PYTHON", "dftb-venv", &DFTB_PACKAGES)
+}
+
+/// What every run of one invocation shares: the engine, the `--set`
+/// lines, and the Python of the engine's client (DFTB), found once.
+struct Setting<'a> {
+    engine: Engine,
+    sets: &'a [(String, String, String)],
+    client_python: Option<PathBuf>,
 }
 
 /// The settings of `cargo xtask bench-paper`.
@@ -461,7 +447,8 @@ impl Run {
         }
     }
 
-    fn config(&self, engine: Engine, sets: &[(String, String, String)]) -> Result<String> {
+    fn config(&self, setting: &Setting<'_>) -> Result<String> {
+        let engine = setting.engine;
         let socket = format!(
             "curvhop-bench-{}-{}-seed{}",
             self.protocol.name(),
@@ -470,7 +457,11 @@ impl Run {
         );
         let (potential, surface) = match self.system {
             System::RetinoicAcid => (
-                engine.molecule_potential(&self.structure(), &socket)?,
+                engine.molecule_potential(
+                    &self.structure(),
+                    &socket,
+                    setting.client_python.as_deref(),
+                )?,
                 false,
             ),
             System::BetaAcidAu => (COMPOSITE_AU.to_string(), true),
@@ -493,7 +484,7 @@ impl Run {
             let _ = writeln!(text, "optimizer = \"{optimizer}\"");
         }
         text.push_str(&self.moves.toml(surface, self.protocol));
-        Ok(with_sets(&text, sets))
+        Ok(with_sets(&text, setting.sets))
     }
 }
 
@@ -574,13 +565,7 @@ fn read_run(dir: &Path) -> Result<Finished> {
 }
 
 /// Run (or reuse, or continue) every search in `runs`, `jobs` at a time.
-fn run_all(
-    curvhop: &Path,
-    engine: Engine,
-    sets: &[(String, String, String)],
-    runs: &[Run],
-    jobs: usize,
-) -> Result<()> {
+fn run_all(curvhop: &Path, setting: &Setting<'_>, runs: &[Run], jobs: usize) -> Result<()> {
     let next = Mutex::new(0usize);
     let failures = Mutex::new(Vec::<String>::new());
     let total = runs.len();
@@ -596,7 +581,7 @@ fn run_all(
                     };
                     let Some(run) = runs.get(index) else { return };
                     let began = Instant::now();
-                    let outcome = run_one(curvhop, engine, sets, run);
+                    let outcome = run_one(curvhop, setting, run);
                     let line = match &outcome {
                         Ok(reused) => format!(
                             "[{}/{total}] {:?} {} seed {}: {}",
@@ -636,13 +621,8 @@ fn run_all(
 }
 
 /// One search; `Ok(true)` when a complete earlier run with the same config was reused.
-fn run_one(
-    curvhop: &Path,
-    engine: Engine,
-    sets: &[(String, String, String)],
-    run: &Run,
-) -> Result<bool> {
-    let config = run.config(engine, sets)?;
+fn run_one(curvhop: &Path, setting: &Setting<'_>, run: &Run) -> Result<bool> {
+    let config = run.config(setting)?;
     let config_path = run.dir.join("run.toml");
     let out = run.dir.join("out");
     let same_config = std::fs::read_to_string(&config_path).is_ok_and(|old| old == config);
@@ -1499,7 +1479,17 @@ pub fn run(args: &[String]) -> Result<()> {
         engine.name(),
         options.jobs
     );
-    run_all(&curvhop, engine, &options.sets, &runs, options.jobs)?;
+    // The client's Python once, before the job threads: its first use
+    // installs it, which two threads must not do at once.
+    let setting = Setting {
+        engine,
+        sets: &options.sets,
+        client_python: match engine {
+            Engine::Dftb => Some(dftb_python()?),
+            _ => None,
+        },
+    };
+    run_all(&curvhop, &setting, &runs, options.jobs)?;
     let run_seconds = began.elapsed().as_secs_f64();
     // The searches' own wall time, also for runs reused from an earlier invocation.
     let search_seconds: f64 = runs
