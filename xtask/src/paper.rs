@@ -694,6 +694,11 @@ fn mean(stats: &Value) -> f64 {
     stats["mean"].as_f64().unwrap_or(f64::NAN)
 }
 
+/// The mean of `values`, 0 for none (a cell not run).
+fn average(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len().max(1) as f64
+}
+
 /// The molecule (tag 0) of a structure alone, as a gas-phase structure.
 fn molecule_of(structure: &Structure) -> Structure {
     let keep: Vec<usize> = (0..structure.len())
@@ -1202,6 +1207,11 @@ impl Pair {
     }
 }
 
+/// `true` when every cell a claim compares was run (it has pairs, each with seeds).
+fn testable(pairs: &[Pair]) -> bool {
+    !pairs.is_empty() && pairs.iter().all(|p| !p.holds.is_empty())
+}
+
 /// Seeds a comparison must hold in for a claim to be reproduced: 4 of 5, 3 of 3.
 fn seeds_needed(seeds: usize) -> usize {
     (0.8 * seeds as f64).ceil() as usize
@@ -1212,7 +1222,7 @@ fn seeds_needed(seeds: usize) -> usize {
 /// many, *mixed* otherwise; *not testable with this engine* without pairs
 /// (a cell the engine's subset does not run).
 fn verdict_of(pairs: &[Pair]) -> &'static str {
-    if pairs.is_empty() || pairs.iter().any(|p| p.holds.is_empty()) {
+    if !testable(pairs) {
         return "not testable with this engine";
     }
     let count = |p: &Pair| p.holds.iter().filter(|&&h| h).count();
@@ -1293,7 +1303,7 @@ fn beyond_the_paper(
             continue;
         };
         let avg = |runs: &[BTreeMap<&'static str, f64>]| {
-            runs.iter().map(|r| r[metric]).sum::<f64>() / runs.len().max(1) as f64
+            average(&runs.iter().map(|r| r[metric]).collect::<Vec<_>>())
         };
         let (a, b) = (avg(paper), avg(ours));
         let label = format!("{} ({a:.1} → {b:.1})", m.label());
@@ -1428,42 +1438,25 @@ pub fn run(args: &[String]) -> Result<()> {
             }
         };
     let seeds: Vec<u64> = (1..=options.seeds).collect();
+    // Every cell of every table with its system and length, in the tables' order.
+    let all_cells: Vec<(System, &str, &Moves, u64)> = table1
+        .iter()
+        .map(|(m, _)| (System::RetinoicAcid, "table1", m, gas_steps))
+        .chain(
+            table2
+                .iter()
+                .map(|(m, _)| (System::BetaAcidAu, "table2", m, gas_steps)),
+        )
+        .chain(
+            ch4.iter()
+                .map(|(m, steps)| (System::MethaneAg, "ch4", m, *steps)),
+        )
+        .collect();
     let mut runs = Vec::new();
     for &protocol in &protocols {
-        for (moves, _) in &table1 {
+        for &(system, table, moves, steps) in &all_cells {
             for &seed in &seeds {
-                runs.push(make(
-                    protocol,
-                    System::RetinoicAcid,
-                    moves,
-                    gas_steps,
-                    seed,
-                    "table1",
-                ));
-            }
-        }
-        for (moves, _) in &table2 {
-            for &seed in &seeds {
-                runs.push(make(
-                    protocol,
-                    System::BetaAcidAu,
-                    moves,
-                    gas_steps,
-                    seed,
-                    "table2",
-                ));
-            }
-        }
-        for (moves, steps) in &ch4 {
-            for &seed in &seeds {
-                runs.push(make(
-                    protocol,
-                    System::MethaneAg,
-                    moves,
-                    *steps,
-                    seed,
-                    "ch4",
-                ));
+                runs.push(make(protocol, system, moves, steps, seed, table));
             }
         }
     }
@@ -1741,13 +1734,13 @@ pub fn run(args: &[String]) -> Result<()> {
                         .iter()
                         .map(|m| {
                             let v = values(p, &Some(m.clone()), UNIQUE);
-                            v.iter().sum::<f64>() / v.len().max(1) as f64
+                            average(&v)
                         })
                         .fold(f64::NEG_INFINITY, f64::max);
                     let l = values(p, &large, UNIQUE);
                     let numbers = format!(
                         "constr. DIC 25 % dr 2.5: {:.1} on average; best CC or unconstrained DIC cell: {best:.1}",
-                        l.iter().sum::<f64>() / l.len().max(1) as f64
+                        average(&l)
                     );
                     (pairs, numbers)
                 }),
@@ -1809,7 +1802,7 @@ pub fn run(args: &[String]) -> Result<()> {
                     let share = |keep: &dyn Fn(&Moves) -> bool, largest: bool| {
                         let means = cell_moves.iter().filter(|m| keep(m)).map(|m| {
                             let v = values(p, &Some(m.clone()), DISSOCIATED);
-                            100.0 * v.iter().sum::<f64>() / v.len().max(1) as f64
+                            100.0 * average(&v)
                         });
                         if largest {
                             means.fold(f64::NEG_INFINITY, f64::max)
@@ -1940,11 +1933,7 @@ pub fn run(args: &[String]) -> Result<()> {
                 .iter()
                 .map(|m| {
                     let v = values(p, m, metric);
-                    format!(
-                        "{} {:.1}",
-                        m.label(),
-                        v.iter().sum::<f64>() / v.len().max(1) as f64
-                    )
+                    format!("{} {:.1}", m.label(), average(&v))
                 })
                 .collect::<Vec<_>>()
                 .join(", ")
@@ -2422,7 +2411,7 @@ pub fn run(args: &[String]) -> Result<()> {
 /// A claim's pairs with their seed counts, then its numbers; for a claim
 /// without pairs (or a pair without seeds), that its cells were not run.
 fn claim_numbers(pairs: &[Pair], numbers: &str) -> String {
-    if pairs.is_empty() || pairs.iter().any(|p| p.holds.is_empty()) {
+    if !testable(pairs) {
         return "the cells it compares are not among this engine's runs".into();
     }
     let mut text = pairs.iter().map(Pair::text).collect::<Vec<_>>().join("; ");
